@@ -7,6 +7,7 @@ import pytest
 import torch
 from scipy.spatial.transform import Rotation
 
+from quacamfm.geometry.quaternion import rotmat_to_quat
 from quacamfm.models.config import ModelConfig, field_help
 from quacamfm.models.methods import METHODS, build_model, register_method
 from quacamfm.models.pose_flow import PoseFlowModel, SampleOutput, recanonicalize
@@ -208,7 +209,9 @@ def test_oracle_velocity_gives_zero_loss_and_exact_samples(path, monkeypatch):
     m = tiny_model(path, time_repeats=3)
     R, t = canonical_targets(2, 4, seed=6)
     feats = torch.cat([R.flatten(-2), t], dim=-1)
-    monkeypatch.setattr(m, "velocity", _oracle(m))
+    # the image tokens carry the targets unchanged; the field reads them back
+    monkeypatch.setattr(m.net, "frame_tokens", lambda f: f)
+    monkeypatch.setattr(m, "velocity_from_tokens", _oracle(m))
     batch = {"features": feats, "R_cam_from_world": R, "t_cam_from_world": t}
     loss, parts = m.compute_loss(batch, torch.Generator().manual_seed(7))
     assert loss.item() < 1e-4, parts
@@ -352,3 +355,17 @@ def test_model_learns_toy_scenes(path, max_median_deg):
     print(f"{path}: median relative rotation error {err:.1f} deg (random {err_rand:.1f} deg)")
     assert err_rand > 90.0
     assert err < max_median_deg
+
+
+def test_velocity_from_precomputed_tokens_equals_velocity():
+    m = tiny_model()
+    R, t = canonical_targets(2, 5, seed=3)
+    feats = torch.randn(2, 5, D, generator=torch.Generator().manual_seed(1))
+    q = rotmat_to_quat(R)
+    tt = torch.tensor([0.2, 0.7])
+    v1 = m.velocity(feats, q, t, tt)
+    v2 = m.velocity_from_tokens(m.net.frame_tokens(feats), q, t, tt)
+    for a, b in zip(v1, v2, strict=True):
+        torch.testing.assert_close(a, b, rtol=0, atol=0)
+    with pytest.raises(ValueError, match="tok must have shape"):
+        m.velocity_from_tokens(feats, q, t, tt)

@@ -415,13 +415,14 @@ def guided_sample(model: torch.nn.Module, feats: torch.Tensor, num_hypotheses: i
     if k < 1:
         raise ValueError(f"num_hypotheses must be >= 1, got {num_hypotheses}")
     n = feats.shape[1]
-    fk = feats.repeat_interleave(k, dim=0)
+    with torch.no_grad():  # image tokens once for every step and hypothesis
+        tok = model.net.frame_tokens(feats).repeat_interleave(k, dim=0)
     q0, tau0 = model.prior.sample((k, n), generator, dtype=feats.dtype, device=generator.device)
     q0, tau0 = q0.to(feats.device), tau0.to(feats.device)
 
     def vel(q, tau, t):
         with torch.no_grad():
-            return model.velocity(fk, q, tau, t)
+            return model.velocity_from_tokens(tok, q, tau, t)
 
     res, info = guided_integrate(vel, q0, tau0, K, matches, cfg, steps=steps, solver=solver)
     q, tau = recanonicalize(res.q, res.tau)

@@ -261,16 +261,18 @@ class QuacamfmPredictor(Predictor):
         images = self._images(item)
         timer = Timer(self.device)
         with timer.section("backbone"):
+            # per-image work done once per sample: backbone and the image part of the tokens
             feats = self.model.encode(images)  # (1, N, D)
+            tok = self.model.net.frame_tokens(feats)
         n = feats.shape[1]
-        feats_k = feats.expand(k, n, feats.shape[-1]).contiguous()
+        tok_k = tok.expand(k, n, tok.shape[-1]).contiguous()
         prior = PosePrior()
         q, tau = prior.sample((k, n), generator=generator)  # CPU generator, then move
         q, tau = q.to(self.device), tau.to(self.device)
         tt = torch.full((k,), 0.5, device=self.device)
-        self.model.velocity(feats_k, q, tau, tt)  # warm
+        self.model.velocity_from_tokens(tok_k, q, tau, tt)  # warm
         with timer.section("velocity"):
-            self.model.velocity(feats_k, q, tau, tt)
+            self.model.velocity_from_tokens(tok_k, q, tau, tt)
         return {"backbone_s": timer.parts["backbone"], "velocity_s": timer.parts["velocity"],
                 "steps": self.steps}
 

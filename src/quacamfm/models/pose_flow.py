@@ -190,18 +190,30 @@ class PoseFlowModel(nn.Module):
         t: torch.Tensor | float,
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """Predicted velocities at state ``q_t (B, N, 4)`` XYZW, ``tau_t (B, N, 3)``, time ``t``
-        (``(B,)`` or a float). Returns ``v_rot (B, N, 3)`` angular velocity (slerp) or
-        ``(B, N, 4)`` quaternion velocity (lerp), and ``v_trans (B, N, 3)``."""
-        B, N = feats.shape[:2]
+        (``(B,)`` or a float), for image features ``feats (B, N, D_feat)``. Returns ``v_rot
+        (B, N, 3)`` angular velocity (slerp) or ``(B, N, 4)`` quaternion velocity (lerp), and
+        ``v_trans (B, N, 3)``. Equal to ``velocity_from_tokens(net.frame_tokens(feats), ...)``."""
+        return self.velocity_from_tokens(self.net.frame_tokens(feats), q_t, tau_t, t)
+
+    def velocity_from_tokens(
+        self,
+        tok: torch.Tensor,
+        q_t: torch.Tensor,
+        tau_t: torch.Tensor,
+        t: torch.Tensor | float,
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """:meth:`velocity` from precomputed image tokens ``tok = net.frame_tokens(feats)``
+        ``(B, N, d_model)`` (reused over time repeats, flow steps and hypotheses)."""
+        B, N = tok.shape[:2]
         if q_t.shape != (B, N, 4) or tau_t.shape != (B, N, 3):
             raise ValueError(
                 f"q_t must be ({B}, {N}, 4) and tau_t ({B}, {N}, 3), got {tuple(q_t.shape)} "
                 f"and {tuple(tau_t.shape)}"
             )
-        t = torch.as_tensor(t, dtype=feats.dtype, device=feats.device)
+        t = torch.as_tensor(t, dtype=tok.dtype, device=tok.device)
         if t.ndim == 0:
             t = t.expand(B)
-        out = self.net(feats, self.pose_input(q_t, tau_t), t)
+        out = self.net.forward_tokens(tok, self.pose_input(q_t, tau_t), t)
         return out["rot"], out["trans"]
 
     # ------------------------------------------------------------------ training
@@ -235,7 +247,7 @@ class PoseFlowModel(nn.Module):
             )
         check_rotmat(R1, "batch['R_cam_from_world']")
         r = self.cfg.time_repeats
-        feats_r = feats.repeat(r, 1, 1)
+        tok_r = self.net.frame_tokens(feats).repeat(r, 1, 1)  # image tokens computed once
         R1 = R1.repeat(r, 1, 1, 1)
         tau1 = tau1.repeat(r, 1, 1)
         q1 = rotmat_to_quat(R1, check=False)
@@ -246,7 +258,7 @@ class PoseFlowModel(nn.Module):
 
         rot = self.path.sample(q0, q1, t[:, None])
         trans = self.trans_path.sample(tau0, tau1, t[:, None])
-        v_rot, v_trans = self.velocity(feats_r, rot.x_t, trans.x_t, t)
+        v_rot, v_trans = self.velocity_from_tokens(tok_r, rot.x_t, trans.x_t, t)
 
         rem = (1.0 - t)[:, None, None]
         if self.path.manifold == "sphere":
@@ -305,14 +317,15 @@ class PoseFlowModel(nn.Module):
             )
         K = int(num_hypotheses)
         B, N = feats.shape[:2]
-        fk = feats.repeat_interleave(K, dim=0)  # (B*K, N, D), row b*K + k
+        # image tokens once for all steps and hypotheses: (B*K, N, d), row b*K + k
+        tok = self.net.frame_tokens(feats).repeat_interleave(K, dim=0)
         q0, tau0 = self.prior.sample(
             (B * K, N), generator, dtype=feats.dtype, device=generator.device
         )
         q0, tau0 = q0.to(feats.device), tau0.to(feats.device)
 
         def field(q: torch.Tensor, tau: torch.Tensor, t: float):
-            return self.velocity(fk, q, tau, t)
+            return self.velocity_from_tokens(tok, q, tau, t)
 
         res = integrate(
             field, q0, tau0, steps=steps, method=solver, manifold=self.path.manifold, record=record

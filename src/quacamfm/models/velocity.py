@@ -107,14 +107,13 @@ class FrameTokenTransformer(nn.Module):
             }
         )
 
-    def forward(
-        self,
-        feats: torch.Tensor,
-        pose: torch.Tensor | None = None,
-        t: torch.Tensor | None = None,
-    ) -> dict[str, torch.Tensor]:
-        """``feats (B, N, D_feat)``, ``pose (B, N, P)``, ``t (B,)`` -> ``{name: (B, N, out)}``.
-        Frame 0 of every sample is flagged as the reference."""
+    def frame_tokens(self, feats: torch.Tensor) -> torch.Tensor:
+        """``feats (B, N, D_feat)`` -> image part of the frame tokens ``(B, N, d_model)``:
+        ``Linear(concat(LayerNorm(feat_i), ref_i))`` with frame 0 flagged as the reference.
+
+        It depends on the image features only, so callers that evaluate the network at many
+        poses / times for the same images (time repeats in training, the steps and hypotheses
+        of sampling) compute it once and pass it to :meth:`forward_tokens`."""
         if feats.ndim != 3 or feats.shape[-1] != self.feat_dim:
             raise ValueError(
                 f"feats must have shape (B, N, {self.feat_dim}), got {tuple(feats.shape)}"
@@ -123,7 +122,21 @@ class FrameTokenTransformer(nn.Module):
         if N < 1:
             raise ValueError("feats has no frames (N = 0)")
         x = torch.cat([self.feat_norm(feats), reference_indicator(B, N, feats)], dim=-1)
-        tok = self.feat_proj(x)
+        return self.feat_proj(x)
+
+    def forward_tokens(
+        self,
+        tok: torch.Tensor,
+        pose: torch.Tensor | None = None,
+        t: torch.Tensor | None = None,
+    ) -> dict[str, torch.Tensor]:
+        """Image tokens ``(B, N, d_model)`` from :meth:`frame_tokens` (+ pose and time) ->
+        ``{name: (B, N, out)}``."""
+        if tok.ndim != 3 or tok.shape[-1] != self.feat_proj.out_features:
+            raise ValueError(
+                f"tok must have shape (B, N, {self.feat_proj.out_features}), got {tuple(tok.shape)}"
+            )
+        B, N, _ = tok.shape
         if self.pose_embed is not None:
             if pose is None or pose.shape != (B, N, self.pose_dim):
                 got = None if pose is None else tuple(pose.shape)
@@ -136,3 +149,13 @@ class FrameTokenTransformer(nn.Module):
             tok = tok + self.time_embed(t.to(tok.dtype))[:, None, :]
         h = self.encoder(tok)
         return {name: head(h) for name, head in self.heads.items()}
+
+    def forward(
+        self,
+        feats: torch.Tensor,
+        pose: torch.Tensor | None = None,
+        t: torch.Tensor | None = None,
+    ) -> dict[str, torch.Tensor]:
+        """``feats (B, N, D_feat)``, ``pose (B, N, P)``, ``t (B,)`` -> ``{name: (B, N, out)}``.
+        Frame 0 of every sample is flagged as the reference."""
+        return self.forward_tokens(self.frame_tokens(feats), pose, t)
