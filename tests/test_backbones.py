@@ -91,6 +91,34 @@ def test_lite0_forward_matches_timm_reference(lite0):
     assert bb.weights_id.startswith("embedded:")
 
 
+@pytest.mark.parametrize("block", [2, 4])
+def test_lite0_block_layer_is_timm_intermediate_map(block):
+    """layer='block<i>': the grid-pooled output of timm's blocks[i] (from a hook on the full
+    forward of an independently built reference), and it says so in its config."""
+    bb = build_backbone("efficientnet_lite0", scales=(1.0,), grid=4, layer=f"block{block}")
+    ref_model = timm.create_model("efficientnet_lite0", pretrained=False)
+    raw = load_state_dict_file(embedded_efficientnet_lite0_path())
+    ref_model.load_state_dict(map_efficientnet_lite0_state_dict(raw, ref_model.state_dict()))
+    ref_model.eval()
+    seen = {}
+    ref_model.blocks[block].register_forward_hook(lambda m, i, o: seen.__setitem__("map", o))
+    x = synthetic_images(2, 96)
+    with torch.no_grad():
+        ref_model.forward_features((x - 0.5) / 0.5)
+    ref = F.adaptive_avg_pool2d(seen["map"], 4).flatten(1)
+    assert bb.feat_dim == ref.shape[1] == 16 * seen["map"].shape[1]
+    torch.testing.assert_close(bb(x), ref, rtol=1e-5, atol=1e-5)
+    assert bb.config()["layer"] == f"block{block}"
+    assert "layer" not in build_backbone("efficientnet_lite0").config()  # final map: unchanged
+
+
+def test_lite0_bad_layer_is_named():
+    with pytest.raises(ValueError, match="block9"):
+        build_backbone("efficientnet_lite0", layer="block9")
+    with pytest.raises(ValueError, match="layer"):
+        build_backbone("tiny_cnn", weights="random", layer="block1")
+
+
 def test_lite0_forward_shapes_grid1_grid2(lite0):
     x = synthetic_images(2, 96)
     f1 = lite0(x)

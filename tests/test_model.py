@@ -369,3 +369,23 @@ def test_velocity_from_precomputed_tokens_equals_velocity():
         torch.testing.assert_close(a, b, rtol=0, atol=0)
     with pytest.raises(ValueError, match="tok must have shape"):
         m.velocity_from_tokens(feats, q, t, tt)
+
+
+def test_feature_standardization_is_applied_before_the_tokens():
+    from quacamfm.models.velocity import set_feature_statistics
+
+    plain = tiny_model()
+    std_cfg = ModelConfig(**{**plain.cfg.to_dict(), "feature_standardize": True})
+    m = PoseFlowModel(std_cfg, build_backbone=False, feat_dim=D)
+    missing = m.load_state_dict(plain.state_dict(), strict=False)
+    assert set(missing.missing_keys) == {"net.feat_mean", "net.feat_std"}
+    g = torch.Generator().manual_seed(4)
+    mean, std = torch.randn(D, generator=g), torch.rand(D, generator=g) + 0.5
+    assert set_feature_statistics(m, mean, std) == 1
+    feats = torch.randn(2, 3, D, generator=g)
+    torch.testing.assert_close(m.net.frame_tokens(feats), plain.net.frame_tokens((feats - mean) / std))
+    assert "net.feat_mean" in m.state_dict() and "net.feat_mean" not in plain.state_dict()
+    with pytest.raises(ValueError, match="std > 0"):
+        m.net.set_feature_statistics(mean, -std)
+    with pytest.raises(ValueError, match="no FrameTokenTransformer"):
+        set_feature_statistics(plain, mean, std)

@@ -333,3 +333,30 @@ def test_export_inference_checkpoint(synth_root, cache_dir, tmp_path, capsys):
     shutil.copy(dst, tmp_path / "emb" / "checkpoint.pt")
     with pytest.raises(ValueError, match="inference-only"):
         Trainer(cfg3, resume=True)
+
+
+def test_feature_standardization_statistics_from_cache(synth_root, cache_dir, tmp_path):
+    import numpy as np
+
+    from quacamfm.models.feature_cache import FeatureCache
+    from quacamfm.models.velocity import FrameTokenTransformer
+
+    cfg = tiny_cfg(synth_root, cache_dir, tmp_path / "std", **{"model.feature_standardize": True})
+    t = Trainer(cfg)
+    cache = FeatureCache.open(cache_dir)
+    arr = np.asarray(cache.features, dtype=np.float64)
+    want_mean = torch.from_numpy(arr.mean(0)).float()
+    want_std = torch.from_numpy(arr.std(0, ddof=1) + 1e-3).float()
+    nets = [m for m in t.model.modules() if isinstance(m, FrameTokenTransformer)]
+    assert len(nets) == 1 and nets[0].standardize
+    torch.testing.assert_close(nets[0].feat_mean, want_mean, rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(nets[0].feat_std, want_std, rtol=1e-5, atol=1e-5)
+    assert not torch.equal(nets[0].feat_std, torch.ones_like(want_std))
+    t.fit()
+    model, _ = load_checkpoint(tmp_path / "std", build_backbone=False)  # EMA weights
+    torch.testing.assert_close(model.net.feat_mean, want_mean, rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(model.net.feat_std, want_std, rtol=1e-5, atol=1e-5)
+    # statistics are those of the cached training frames: not allowed without a cache
+    with pytest.raises(ValueError, match="feature_standardize"):
+        tiny_cfg(synth_root, cache_dir, tmp_path / "x",
+                 **{"model.feature_standardize": True, "cache_features": False})

@@ -386,6 +386,23 @@ class _TimmCnnTrunk(nn.Module):
         return self.model.forward_features(x)
 
 
+class _TimmEfficientNetBlockTrunk(nn.Module):
+    """timm EfficientNet up to the output of ``blocks[last]`` (stem, then blocks 0..last); the
+    deeper blocks and the head are kept as parameters (strict loading) but not run."""
+
+    def __init__(self, model: nn.Module, last: int) -> None:
+        super().__init__()
+        self.model = model
+        self.last = int(last)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        m = self.model
+        x = m.bn1(m.conv_stem(x))
+        for block in m.blocks[: self.last + 1]:
+            x = block(x)
+        return x
+
+
 class _VitBackbone(Backbone):
     """ViT: grid=1 -> CLS token after the final norm; grid>1 -> pooled patch tokens."""
 
@@ -465,6 +482,7 @@ def _build_efficientnet_lite0(
     norm: str | None = None,
     seed: int = 0,
     keep_classifier: bool = False,
+    layer: str | None = None,
 ) -> Backbone:
     import timm
 
@@ -499,17 +517,32 @@ def _build_efficientnet_lite0(
         weights_id = f"{kind}:{file_sha256(path)}"
     if not keep_classifier:
         model.reset_classifier(0)
+    extra: dict[str, Any] = {"arch": arch, "bn_eps": bn_eps}
+    if layer is None or layer == "head":
+        trunk: nn.Module = _TimmCnnTrunk(model)
+        channels = int(model.num_features)
+    else:
+        match = re.fullmatch(r"block(\d+)", str(layer))
+        if match is None or int(match.group(1)) >= len(model.blocks):
+            raise ValueError(
+                f"efficientnet_lite0: layer must be None, 'head' or 'block0'..'block"
+                f"{len(model.blocks) - 1}', got {layer!r}"
+            )
+        last = int(match.group(1))
+        trunk = _TimmEfficientNetBlockTrunk(model, last)
+        channels = int(model.blocks[last][-1].conv_pwl.out_channels)
+        extra["layer"] = f"block{last}"
     return Backbone(
         name="efficientnet_lite0",
-        trunk=_TimmCnnTrunk(model),
-        channels=model.num_features,
+        trunk=trunk,
+        channels=channels,
         input_size=input_size,
         norm=norm,
         scales=scales,
         grid=grid,
         frozen=frozen,
         weights_id=weights_id,
-        extra_config={"arch": arch, "bn_eps": bn_eps},
+        extra_config=extra,
     )
 
 

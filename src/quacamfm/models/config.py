@@ -33,7 +33,17 @@ class ModelConfig:
         None, "backbone weights: None = embedded/default, 'random', 'hub' or a file path"
     )
     backbone_frozen: bool = _f(True, "freeze the backbone (eval mode, no gradients)")
+    backbone_layer: str | None = _f(
+        None,
+        "feature map taken from the backbone: None = its final map; efficientnet_lite0 also "
+        "takes 'block0'..'block6' (output of timm's blocks[i]; mid-level maps keep more geometry)",
+    )
     feature_grid: int = _f(2, "g x g pooled grid of the backbone map per image (1 = global)")
+    feature_standardize: bool = _f(
+        False,
+        "standardise every feature dimension with its mean / std over the training frames "
+        "(stored in the model; needs a frozen backbone with cached features)",
+    )
     feature_scales: tuple = _f(
         (1.0, 0.5, 1.0 / 3.0), "input scales whose pooled features are averaged"
     )
@@ -85,6 +95,15 @@ class ModelConfig:
         for name in ("loss_w_omega", "loss_w_taudot", "loss_w_rot", "loss_w_trans"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"ModelConfig.{name} must be >= 0, got {getattr(self, name)}")
+
+    def backbone_kwargs(self) -> dict:
+        """Keyword arguments of :func:`quacamfm.models.backbones.build_backbone` besides name,
+        weights and frozen: the one place where a config becomes backbone options."""
+        kw = {"grid": self.feature_grid, "scales": self.feature_scales,
+              "input_size": self.image_size}
+        if self.backbone_layer is not None:
+            kw["layer"] = self.backbone_layer
+        return kw
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-friendly dict of all fields (``feature_scales`` as a list)."""

@@ -146,6 +146,25 @@ class FeatureCache:
         arr = np.asarray(self.features[np.asarray(rows, dtype=np.int64)], dtype=np.float32)
         return torch.from_numpy(arr.reshape(len(rows), -1))
 
+    def statistics(self, chunk: int = 4096, eps: float = 1e-3) -> tuple[torch.Tensor, torch.Tensor]:
+        """Per-dimension ``(mean, std)`` over every cached frame, float32 ``(D,)``: accumulated in
+        float64 over chunks of rows (deterministic); ``eps`` is added to the std so constant
+        dimensions stay finite."""
+        feats = self.features
+        n = feats.shape[0]
+        if n < 2:
+            raise ValueError(f"feature cache {self.path}: statistics need >= 2 frames, has {n}")
+        s1 = np.zeros(feats.shape[1], dtype=np.float64)
+        s2 = np.zeros(feats.shape[1], dtype=np.float64)
+        for i in range(0, n, chunk):
+            block = np.asarray(feats[i : i + chunk], dtype=np.float64)
+            s1 += block.sum(axis=0)
+            s2 += (block * block).sum(axis=0)
+        mean = s1 / n
+        var = np.maximum(s2 / n - mean * mean, 0.0) * n / (n - 1)
+        std = np.sqrt(var) + eps
+        return torch.from_numpy(mean).float(), torch.from_numpy(std).float()
+
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
         state["_features"] = None

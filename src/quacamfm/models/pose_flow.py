@@ -136,12 +136,7 @@ class PoseFlowModel(nn.Module):
 
         cfg = self.cfg
         return build_backbone(
-            cfg.backbone,
-            weights=weights,
-            frozen=cfg.backbone_frozen,
-            grid=cfg.feature_grid,
-            scales=cfg.feature_scales,
-            input_size=cfg.image_size,
+            cfg.backbone, weights=weights, frozen=cfg.backbone_frozen, **cfg.backbone_kwargs()
         )
 
     # ------------------------------------------------------------------ features

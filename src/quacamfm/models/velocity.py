@@ -4,7 +4,14 @@
 input ``(B, N, P)`` and time ``(B,)``) to named per-frame outputs ``{name: (B, N, out)}``.
 The token of frame i is
 
-    ``Linear(concat(LayerNorm(feat_i), ref_i)) + PoseMLP(pose_i) + TimeMLP(sinusoid(t))``
+    ``Linear(concat(LayerNorm(z_i), ref_i)) + PoseMLP(pose_i) + TimeMLP(sinusoid(t))``
+
+with ``z_i = feat_i``, or with ``cfg.feature_standardize`` ``z_i = (feat_i - mu) / sigma``: every
+feature dimension standardised by its mean and std over the training frames (buffers set once by
+the trainer with :meth:`FrameTokenTransformer.set_feature_statistics`, saved in the state dict).
+A frozen CNN's pooled channels differ in scale by orders of magnitude and LayerNorm alone leaves
+the small, viewpoint-dependent variations tiny; standardising them speeds up learning markedly
+(README, "cpu preset").
 
 with ``ref_i`` the one-hot reference indicator (1 for frame 0, the canonical reference, else 0)
 on the last channel of the feature, as in the paper. The N tokens of a sample go through a
@@ -25,7 +32,12 @@ from torch import nn
 
 from .config import ModelConfig
 
-__all__ = ["SinusoidalTimeEmbedding", "FrameTokenTransformer", "reference_indicator"]
+__all__ = [
+    "SinusoidalTimeEmbedding",
+    "FrameTokenTransformer",
+    "reference_indicator",
+    "set_feature_statistics",
+]
 
 
 def reference_indicator(batch: int, n: int, like: torch.Tensor) -> torch.Tensor:
@@ -82,6 +94,10 @@ class FrameTokenTransformer(nn.Module):
         d = cfg.d_model
         self.feat_dim, self.pose_dim, self.use_time = int(feat_dim), int(pose_dim), use_time
         self.out_dims = {k: int(v) for k, v in out_dims.items()}
+        self.standardize = bool(getattr(cfg, "feature_standardize", False))
+        if self.standardize:
+            self.register_buffer("feat_mean", torch.zeros(feat_dim))
+            self.register_buffer("feat_std", torch.ones(feat_dim))
         self.feat_norm = nn.LayerNorm(feat_dim)
         self.feat_proj = nn.Linear(feat_dim + 1, d)  # + reference indicator on the last channel
         self.pose_embed = (
@@ -107,6 +123,21 @@ class FrameTokenTransformer(nn.Module):
             }
         )
 
+    def set_feature_statistics(self, mean: torch.Tensor, std: torch.Tensor) -> None:
+        """Set the per-dimension ``mean (D_feat,)`` and ``std (D_feat,)`` of the training features
+        (only with ``cfg.feature_standardize``); ``std`` must be finite and positive."""
+        if not self.standardize:
+            raise RuntimeError("set_feature_statistics needs cfg.feature_standardize=True")
+        mean = torch.as_tensor(mean, dtype=torch.float32).reshape(-1)
+        std = torch.as_tensor(std, dtype=torch.float32).reshape(-1)
+        if mean.shape != (self.feat_dim,) or std.shape != (self.feat_dim,):
+            raise ValueError(f"feature statistics must have shape ({self.feat_dim},), got "
+                             f"{tuple(mean.shape)} and {tuple(std.shape)}")
+        if not (torch.isfinite(mean).all() and torch.isfinite(std).all() and (std > 0).all()):
+            raise ValueError("feature statistics must be finite with std > 0")
+        self.feat_mean.copy_(mean)
+        self.feat_std.copy_(std)
+
     def frame_tokens(self, feats: torch.Tensor) -> torch.Tensor:
         """``feats (B, N, D_feat)`` -> image part of the frame tokens ``(B, N, d_model)``:
         ``Linear(concat(LayerNorm(feat_i), ref_i))`` with frame 0 flagged as the reference.
@@ -121,6 +152,8 @@ class FrameTokenTransformer(nn.Module):
         B, N, _ = feats.shape
         if N < 1:
             raise ValueError("feats has no frames (N = 0)")
+        if self.standardize:
+            feats = (feats - self.feat_mean.to(feats)) / self.feat_std.to(feats)
         x = torch.cat([self.feat_norm(feats), reference_indicator(B, N, feats)], dim=-1)
         return self.feat_proj(x)
 
@@ -159,3 +192,14 @@ class FrameTokenTransformer(nn.Module):
         """``feats (B, N, D_feat)``, ``pose (B, N, P)``, ``t (B,)`` -> ``{name: (B, N, out)}``.
         Frame 0 of every sample is flagged as the reference."""
         return self.forward_tokens(self.frame_tokens(feats), pose, t)
+
+
+def set_feature_statistics(model: nn.Module, mean: torch.Tensor, std: torch.Tensor) -> int:
+    """Set the feature statistics of every standardising :class:`FrameTokenTransformer` inside
+    ``model``; returns how many were set (``ValueError`` if none standardises)."""
+    nets = [m for m in model.modules() if isinstance(m, FrameTokenTransformer) and m.standardize]
+    if not nets:
+        raise ValueError("the model has no FrameTokenTransformer with feature_standardize=True")
+    for net in nets:
+        net.set_feature_statistics(mean, std)
+    return len(nets)

@@ -145,6 +145,9 @@ class TrainConfig:
         if self.cache_features and not self.model.backbone_frozen:
             raise ValueError("TrainConfig.cache_features needs model.backbone_frozen=True "
                              "(a fine-tuned backbone changes its features)")
+        if self.model.feature_standardize and not self.cache_features:
+            raise ValueError("model.feature_standardize needs cache_features=True (the statistics "
+                             "are those of the cached training features)")
         if self.device != "auto" and not (
             self.device == "cpu" or self.device == "cuda" or self.device.startswith("cuda:")
         ):

@@ -41,12 +41,12 @@ def _cpu() -> TrainConfig:
     return TrainConfig(
         model=ModelConfig(
             backbone="efficientnet_lite0", backbone_weights=None, backbone_frozen=True,
-            feature_grid=2, image_size=160, d_model=256, num_layers=4, num_heads=8,
-            ffn_dim=1024, dropout=0.0, time_repeats=4,
+            backbone_layer="block4", feature_grid=4, feature_standardize=True, image_size=160,
+            d_model=256, num_layers=4, num_heads=8, ffn_dim=1024, dropout=0.0, time_repeats=4,
         ),
         data=DataConfig(kind="synthetic", n_range=(3, 20), images_per_batch=64, num_workers=0,
                         crop="center", augment=False, min_frames=10),
-        optim=OptimConfig(lr=3e-4, weight_decay=0.01, warmup_steps=300, total_steps=12000,
+        optim=OptimConfig(lr=3e-4, weight_decay=0.01, warmup_steps=300, total_steps=15000,
                           grad_clip=1.0, ema_decay=0.995, amp="none"),
         log_every=25, ckpt_every=500, cache_features=True, device="cpu",
     )

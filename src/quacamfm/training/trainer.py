@@ -222,6 +222,8 @@ class Trainer:
             model = factory(cfg.model, build_backbone=False, feat_dim=feat_dim)
         else:
             model = factory(cfg.model, build_backbone=True)
+        if cfg.model.feature_standardize and resume_ckpt is None:
+            self._set_feature_statistics(model)  # before the EMA copy; a resume loads them
         self.model = model.to(self.device)
         self.optimizer = build_optimizer(self.model, cfg)
         o = cfg.optim
@@ -269,6 +271,16 @@ class Trainer:
             save_config(cfg, self.out_dir / "config.json")
 
     # ------------------------------------------------------------------ setup helpers
+    def _set_feature_statistics(self, model: nn.Module) -> None:
+        from quacamfm.models.velocity import set_feature_statistics
+
+        cache = getattr(self.dataset, "cache", None)
+        if cache is None or not hasattr(cache, "statistics"):
+            raise ValueError("model.feature_standardize needs a dataset with a feature cache "
+                             "(CachedFeatureDataset)")
+        mean, std = cache.statistics()
+        set_feature_statistics(model, mean, std)
+
     def _cached(self, base: Any) -> tuple[Any, int]:
         from quacamfm.models.backbones import build_backbone
         from quacamfm.models.feature_cache import (
@@ -280,8 +292,7 @@ class Trainer:
         m = self.cfg.model
         path = Path(self.cfg.feature_cache_dir or self.out_dir / "feature_cache")
         backbone = build_backbone(m.backbone, weights=m.backbone_weights, frozen=True,
-                                  grid=m.feature_grid, scales=m.feature_scales,
-                                  input_size=m.image_size)
+                                  **m.backbone_kwargs())
         if self.dist.is_main:
             cache = build_feature_cache(base, backbone, path, device=self.device,
                                         progress=self.cfg.progress)
