@@ -383,7 +383,8 @@ def test_feature_standardization_is_applied_before_the_tokens():
     mean, std = torch.randn(D, generator=g), torch.rand(D, generator=g) + 0.5
     assert set_feature_statistics(m, mean, std) == 1
     feats = torch.randn(2, 3, D, generator=g)
-    torch.testing.assert_close(m.net.frame_tokens(feats), plain.net.frame_tokens((feats - mean) / std))
+    want = plain.net.frame_tokens((feats - mean) / std)
+    torch.testing.assert_close(m.net.frame_tokens(feats), want)
     assert "net.feat_mean" in m.state_dict() and "net.feat_mean" not in plain.state_dict()
     with pytest.raises(ValueError, match="std > 0"):
         m.net.set_feature_statistics(mean, -std)
