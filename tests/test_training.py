@@ -360,3 +360,13 @@ def test_feature_standardization_statistics_from_cache(synth_root, cache_dir, tm
     with pytest.raises(ValueError, match="feature_standardize"):
         tiny_cfg(synth_root, cache_dir, tmp_path / "x",
                  **{"model.feature_standardize": True, "cache_features": False})
+    # the float16 export keeps the statistics exact (they scale every input feature)
+    from quacamfm.training.checkpoint import export_inference_checkpoint
+
+    dst = export_inference_checkpoint(tmp_path / "std", tmp_path / "emb" / "m.pt")
+    sd = read_checkpoint(dst)["model"]
+    assert sd["net.feat_mean"].dtype == torch.float32 and sd["net.feat_proj.weight"].dtype == \
+        torch.float16
+    exported, _ = load_checkpoint(dst, build_backbone=False)
+    assert torch.equal(exported.net.feat_mean, model.net.feat_mean)
+    assert torch.equal(exported.net.feat_std, model.net.feat_std)

@@ -190,13 +190,18 @@ def load_checkpoint(
     return model, cfg
 
 
+#: state-dict entries kept in float32 by :func:`export_inference_checkpoint` with ``half=True``
+_FULL_PRECISION = ("feat_mean", "feat_std")
+
+
 def export_inference_checkpoint(
     src: str | os.PathLike, dst: str | os.PathLike, half: bool = True
 ) -> Path:
     """Write a small inference-only copy of a training checkpoint (the embedded model).
 
     Keeps the weights :func:`load_checkpoint` would use (EMA if present, else the raw ones),
-    optionally in float16, with the resolved config; drops the optimiser, scheduler and RNG
+    optionally in float16 (the feature-standardisation statistics stay float32), with the
+    resolved config; drops the optimiser, scheduler and RNG
     states. The result loads with :func:`load_checkpoint` (float16 weights are cast back to the
     model's float32 parameters) but cannot be resumed. Written atomically, ``config.json``
     beside it.
@@ -207,8 +212,9 @@ def export_inference_checkpoint(
     sd = ckpt["model"]
     if ckpt.get("ema"):
         sd = {k[len("module."):]: v for k, v in ckpt["ema"].items() if k.startswith("module.")}
-    if half:
-        sd = {k: v.half() if v.is_floating_point() else v for k, v in sd.items()}
+    if half:  # weights in float16; the feature statistics stay exact (they scale every input)
+        sd = {k: v.half() if v.is_floating_point() and not k.endswith(_FULL_PRECISION) else v
+              for k, v in sd.items()}
     state = {
         "step": ckpt["step"],
         "data": {},
