@@ -19,7 +19,11 @@ Registry (``BACKBONES``, built by :func:`build_backbone`):
     Default variant: timm ``efficientnet_lite0`` (symmetric padding, BatchNorm eps 1e-5) with
     input ``(x - 0.5) / 0.5`` ([-1, 1]); chosen by classifying real photos and by matching the
     stem BatchNorm running statistics, see ``benchmarks/classify_real_photos.py`` and
-    ``EFFICIENTNET_LITE0_DEFAULTS``.
+    ``EFFICIENTNET_LITE0_DEFAULTS``. ``layer="block<i>"`` takes the map after timm's
+    ``blocks[i]`` instead of the final (head) map, and runs only the stem and blocks 0..i: the
+    final map is ImageNet-semantic, while the mid-level ``block4`` map (112 channels, stride 16)
+    keeps much more of the viewpoint (``benchmarks/diagnostics/README.md``); the ``cpu`` preset
+    uses ``block4`` with a 4 x 4 grid.
 ``dino_vits16``
     The paper's DINO ViT-S/16 (timm ``vit_small_patch16_224``, ``dynamic_img_size=True`` so the
     positional embedding is interpolated for other sizes). Weights: a local file in the official
@@ -692,7 +696,8 @@ def build_backbone(
             fine-tunes.
         grid: 1 for the global descriptor, ``g`` for a ``g x g`` pooled grid (``D = g*g*C``).
         options: ``scales=(1.0, 0.5, 1/3)``, ``input_size``, ``seed`` (random init), and for
-            ``efficientnet_lite0`` also ``arch``, ``bn_eps``, ``norm``, ``keep_classifier``.
+            ``efficientnet_lite0`` also ``arch``, ``bn_eps``, ``norm``, ``keep_classifier``,
+            ``layer`` (``None``/``"head"`` or ``"block0"``..``"block6"``).
     Returns:
         a :class:`Backbone`: ``(B, 3, S, S)`` in [0, 1] -> ``(B, feat_dim)``.
     """
