@@ -149,12 +149,14 @@ def test_tiny_trains_end_to_end_and_reloads(synth_root, cache_dir, tmp_path):
         assert torch.equal(v, ckpt["model"][k]), k
 
 
-def test_resume_is_exact(synth_root, cache_dir, tmp_path):
-    full = tiny_cfg(synth_root, cache_dir, tmp_path / "full")
+@pytest.mark.parametrize("standardize", [False, True])
+def test_resume_is_exact(synth_root, cache_dir, tmp_path, standardize):
+    over = {"model.feature_standardize": standardize}
+    full = tiny_cfg(synth_root, cache_dir, tmp_path / "full", **over)
     Trainer(full).fit()
     a = read_checkpoint(tmp_path / "full")
 
-    part = tiny_cfg(synth_root, cache_dir, tmp_path / "part")
+    part = tiny_cfg(synth_root, cache_dir, tmp_path / "part", **over)
     t = Trainer(part)
     t.fit(stop_at=4)  # "killed" after step 4; the last checkpoint is from step 3
     assert read_checkpoint(tmp_path / "part")["step"] == 3
