@@ -30,6 +30,14 @@ quacamfm eval "${M[@]}" --data "synthetic:$DATA:unseen" --frames 10 --out "$OUT/
 quacamfm eval "${M[@]}" --data "synthetic:$DATA:seen" --frames 3,5,8,10,15,20 --max-sequences 5 \
   --out "$OUT/eval_seen_sweep"
 
+# guided flow on a 20-sequence subset, and the uncertainty study
+quacamfm eval --method "QuacamFM-guided=quacamfm-guided:$RUNS/cpu_slerp" \
+  --method "QuacamFM=quacamfm:$RUNS/cpu_slerp" --data "synthetic:$DATA:seen" --frames 10 \
+  --max-sequences 2 --out "$OUT/seen_n10_guided"
+python -m quacamfm.baselines.uncertainty --method "quacamfm:$RUNS/cpu_slerp" \
+  --dataset "synthetic:$DATA:all" --frames 10 --k 8 --max-sequences 4 --json "$OUT/uncertainty.json"
+
 # 4. speed
-quacamfm bench --method "quacamfm:$RUNS/cpu_slerp" --method "diffusion:$RUNS/cpu_diffusion" \
+quacamfm bench --method "QuacamFM=quacamfm:$RUNS/cpu_slerp" --method "QuacamFM-lerp=quacamfm:$RUNS/cpu_lerp" \
+  --method "PoseReg=posereg:$RUNS/cpu_posereg" --method "Diffusion=diffusion:$RUNS/cpu_diffusion" \
   --frames 5,10,20 --steps 30 --repeats 5 --out "$OUT/bench"
