@@ -27,7 +27,7 @@ M=(--method "QuacamFM=quacamfm:$RUNS/cpu_slerp" --method "QuacamFM-lerp=quacamfm
    --method random)
 quacamfm eval "${M[@]}" --data "synthetic:$DATA:seen" --frames 10 --out "$OUT/eval_seen_n10"
 quacamfm eval "${M[@]}" --data "synthetic:$DATA:unseen" --frames 10 --out "$OUT/eval_unseen_n10"
-quacamfm eval "${M[@]}" --data "synthetic:$DATA:seen" --frames 3,5,8,10,15,20 --max-sequences 5 \
+quacamfm eval "${M[@]}" --data "synthetic:$DATA:seen" --frames 3,5,8,10,15,20 --max-sequences 3 \
   --out "$OUT/eval_seen_sweep"
 
 # guided flow on a 20-sequence subset, and the uncertainty study
