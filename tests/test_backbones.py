@@ -91,7 +91,7 @@ def test_lite0_forward_matches_timm_reference(lite0):
     assert bb.weights_id.startswith("embedded:")
 
 
-@pytest.mark.parametrize("block", [2, 4])
+@pytest.mark.parametrize("block", [0, 2, 4, 6])
 def test_lite0_block_layer_is_timm_intermediate_map(block):
     """layer='block<i>': the grid-pooled output of timm's blocks[i] (from a hook on the full
     forward of an independently built reference), and it says so in its config."""

@@ -534,7 +534,9 @@ def _build_efficientnet_lite0(
             )
         last = int(match.group(1))
         trunk = _TimmEfficientNetBlockTrunk(model, last)
-        channels = int(model.blocks[last][-1].conv_pwl.out_channels)
+        # blocks[0] is a depthwise-separable conv (no conv_pwl): take the block's last conv
+        convs = [m for m in model.blocks[last].modules() if isinstance(m, nn.Conv2d)]
+        channels = int(convs[-1].out_channels)
         extra["layer"] = f"block{last}"
     return Backbone(
         name="efficientnet_lite0",
