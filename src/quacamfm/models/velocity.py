@@ -140,7 +140,8 @@ class FrameTokenTransformer(nn.Module):
 
     def frame_tokens(self, feats: torch.Tensor) -> torch.Tensor:
         """``feats (B, N, D_feat)`` -> image part of the frame tokens ``(B, N, d_model)``:
-        ``Linear(concat(LayerNorm(feat_i), ref_i))`` with frame 0 flagged as the reference.
+        ``Linear(concat(LayerNorm(z_i), ref_i))`` (``z_i`` the standardised feature with
+        ``cfg.feature_standardize``, else ``feat_i``) with frame 0 flagged as the reference.
 
         It depends on the image features only, so callers that evaluate the network at many
         poses / times for the same images (time repeats in training, the steps and hypotheses
