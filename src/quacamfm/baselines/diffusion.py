@@ -79,17 +79,24 @@ class DiffusionModel(TrunkPoseModel):
         ab = self.alpha_bars.to(x0)[n][:, None, None]
         return ab.sqrt() * x0 + (1.0 - ab).sqrt() * eps
 
-    def denoise(self, feats: torch.Tensor, x: torch.Tensor, n: torch.Tensor) -> torch.Tensor:
-        """Predicted noise ``(B, N, 7)`` at noisy state ``x (B, N, 7)`` and steps ``n (B,)``."""
-        t = n.to(feats.dtype) / self.num_steps
-        return self.net(feats, x, t)["eps"]
+    def denoise(self, tok: torch.Tensor, x: torch.Tensor, n: torch.Tensor) -> torch.Tensor:
+        """Predicted noise ``(B, N, 7)`` at noisy state ``x (B, N, 7)`` and steps ``n (B,)``, from
+        the image tokens ``tok = net.frame_tokens(feats)`` ``(B, N, d_model)`` (computed once per
+        sample and reused over the time repeats, the T steps and the hypotheses)."""
+        t = n.to(tok.dtype) / self.num_steps
+        return self.net.forward_tokens(tok, x, t)["eps"]
 
-    def trunk_pass(self, feats: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
-        """One denoiser evaluation on a random state (what ``bench`` times per step)."""
-        x = torch.randn(*feats.shape[:2], self.state_dim, generator=generator,
-                        device=generator.device).to(feats)
-        n = torch.full((feats.shape[0],), self.num_steps // 2, device=feats.device)
-        return self.denoise(feats, x, n)
+    def trunk_inputs(self, feats: torch.Tensor) -> torch.Tensor:
+        """The image tokens of ``feats``: the per-sample input of :meth:`denoise`."""
+        return self.net.frame_tokens(feats)
+
+    def trunk_pass(self, tok: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
+        """One denoiser evaluation on a random state (what ``bench`` times per step), from
+        :meth:`trunk_inputs`."""
+        x = torch.randn(*tok.shape[:2], self.state_dim, generator=generator,
+                        device=generator.device).to(tok)
+        n = torch.full((tok.shape[0],), self.num_steps // 2, device=tok.device)
+        return self.denoise(tok, x, n)
 
     # ------------------------------------------------------------------ training
     def compute_loss(self, batch: dict,
@@ -103,14 +110,14 @@ class DiffusionModel(TrunkPoseModel):
         r = self.cfg.time_repeats
         B, N = feats.shape[:2]
         x0 = self.poses_to_state(R1, t1).repeat(r, 1, 1)
-        feats_r = feats.repeat(r, 1, 1)
+        tok_r = self.trunk_inputs(feats).repeat(r, 1, 1)  # image tokens computed once
         gdev = generator.device
         n = torch.randint(0, self.num_steps, (r * B,), generator=generator, device=gdev)
         eps = torch.randn(r * B, N, self.state_dim, generator=generator, device=gdev,
                           dtype=feats.dtype)
         n, eps = n.to(feats.device), eps.to(feats.device)
         x_n = self.q_sample(x0, n, eps)
-        loss = F.mse_loss(self.denoise(feats_r, x_n, n), eps)
+        loss = F.mse_loss(self.denoise(tok_r, x_n, n), eps)
         v = float(loss.detach())
         if not torch.isfinite(torch.tensor(v)):
             raise FloatingPointError(f"loss part 'eps' is not finite ({v})")
@@ -128,7 +135,7 @@ class DiffusionModel(TrunkPoseModel):
             raise TypeError("sample needs a torch.Generator (seeded by the caller)")
         K = self._check_feats(feats, num_hypotheses)
         B, N = feats.shape[:2]
-        fk = feats.repeat_interleave(K, dim=0)
+        tok = self.trunk_inputs(feats).repeat_interleave(K, dim=0)  # once for all T steps
         gdev = generator.device
         x = torch.randn(B * K, N, self.state_dim, generator=generator, device=gdev,
                         dtype=feats.dtype).to(feats.device)
@@ -137,7 +144,7 @@ class DiffusionModel(TrunkPoseModel):
         traj = [x] if record else None
         for n in range(self.num_steps - 1, -1, -1):
             nn_ = torch.full((B * K,), n, device=feats.device, dtype=torch.long)
-            eps = self.denoise(fk, x, nn_)
+            eps = self.denoise(tok, x, nn_)
             mean = (x - betas[n] / (1.0 - abar[n]).sqrt() * eps) / (1.0 - betas[n]).sqrt()
             if n > 0:
                 var = betas[n] * (1.0 - abar[n - 1]) / (1.0 - abar[n])

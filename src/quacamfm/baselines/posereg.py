@@ -75,6 +75,11 @@ class TrunkPoseModel(nn.Module):
             )
         return R1, t1
 
+    def trunk_inputs(self, feats: torch.Tensor) -> torch.Tensor:
+        """Per-sample input of ``trunk_pass``, computed once per sample (``bench`` times it with
+        the backbone): the features themselves here; subclasses may precompute more."""
+        return feats
+
     def _check_feats(self, feats: torch.Tensor, num_hypotheses: int) -> int:
         if int(num_hypotheses) != num_hypotheses or num_hypotheses < 1:
             raise ValueError(f"num_hypotheses must be a positive integer, got {num_hypotheses}")
@@ -183,9 +188,9 @@ def _make_predictor_class(model_cls: type, method: str, steps_attr: str | None):
             k = _check_k(num_hypotheses)
             images = self._images(item)
             timer = Timer(self.device)
-            with timer.section("backbone"):
-                feats = self.model.encode(images)
-            fk = feats.expand(k, *feats.shape[1:]).contiguous()
+            with timer.section("backbone"):  # and the per-sample trunk input, done once
+                inputs = self.model.trunk_inputs(self.model.encode(images))
+            fk = inputs.expand(k, *inputs.shape[1:]).contiguous()
             self.model.trunk_pass(fk, generator)  # warm
             with timer.section("velocity"):
                 self.model.trunk_pass(fk, generator)
