@@ -232,6 +232,27 @@ def test_mismatched_config_refused(synth_root, cache_dir, tmp_path):
         load_checkpoint(out, build_backbone=False)
 
 
+def test_checkpoint_from_before_a_new_model_field_still_loads(synth_root, cache_dir, tmp_path):
+    """A ModelConfig field added after a checkpoint was written is read as its default."""
+    out = tmp_path / "run"
+    cfg = tiny_cfg(synth_root, cache_dir, out, **{"optim.total_steps": 2})
+    Trainer(cfg).fit()
+    ckpt = read_checkpoint(out)
+    assert cfg.model.feature_standardize is False  # its default
+    del ckpt["config"]["model"]["feature_standardize"]  # as written before the field existed
+    torch.save(ckpt, out / "checkpoint.pt")
+    old = json.loads((out / "config.json").read_text())
+    del old["model"]["feature_standardize"]
+    (out / "config.json").write_text(json.dumps(old))
+    _, loaded = load_checkpoint(out, build_backbone=False)
+    assert loaded.model.feature_standardize is False
+    # ... but a field the checkpoint records with another value is still refused
+    ckpt["config"]["model"]["time_repeats"] = cfg.model.time_repeats + 1
+    torch.save(ckpt, out / "checkpoint.pt")
+    with pytest.raises(ValueError, match="model.time_repeats: checkpoint 3 vs config 2"):
+        load_checkpoint(out, build_backbone=False)
+
+
 def test_nan_loss_stops_and_keeps_last_checkpoint(synth_root, cache_dir, tmp_path):
     out = tmp_path / "run"
     cfg = tiny_cfg(synth_root, cache_dir, out)

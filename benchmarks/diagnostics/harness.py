@@ -30,6 +30,9 @@ p.add_argument("--feat", default="feats")
 p.add_argument("--no_unseen", action="store_true")
 p.add_argument("--refcat", action="store_true")
 p.add_argument("--stdz", action="store_true")
+p.add_argument("--whiten", type=int, default=0)
+p.add_argument("--corr", type=int, default=0, help="cells per frame for ref correlation")
+p.add_argument("--corr_all", action="store_true")
 a = p.parse_args()
 torch.set_num_threads(a.threads)
 torch.manual_seed(0)
@@ -48,10 +51,26 @@ if a.stdz:
     mu, sd = allf.mean(0), allf.std(0) + 1e-3
     for it in train + [x for v in tests.values() for x in v]:
         it["feats"] = ((it["feats"].float() - mu) / sd).half()
+    if a.whiten:
+        z = ((allf - mu) / sd)
+        cov = z.T @ z / len(z)
+        ev, U = torch.linalg.eigh(cov.double())
+        ev, U = ev.flip(0)[: a.whiten].float(), U.flip(1)[:, : a.whiten].float()
+        W = U / (ev + 1e-2).sqrt()
+        print("whiten", a.whiten, "kept var", float(ev.sum() / torch.trace(cov)), flush=True)
+        for it in train + [x for v in tests.values() for x in v]:
+            it["feats"] = (it["feats"].float() @ W).half()
+        del z
     del allf
 sl = slice(*[int(x) for x in a.feat_slice.split(":")]) if a.feat_slice else slice(None)
-D = train[0]["feats"][:, sl].shape[-1] * (2 if a.refcat else 1)
+D = train[0]["feats"][:, sl].shape[-1] * (2 if a.refcat else 1) + a.corr ** 2
 def rc(f):
+    if a.corr:
+        B, N, Dd = f.shape
+        z = f.reshape(B, N, -1, a.corr)
+        z = z / (z.norm(dim=2, keepdim=True) + 1e-3)
+        c = torch.einsum("bnca,bcd->bnad", z, z[:, 0]).reshape(B, N, -1)
+        f = torch.cat([f, c * 4], -1)
     return torch.cat([f, f[..., :1, :].expand_as(f)], -1) if a.refcat else f
 model = PoseFlowModel(cfg, build_backbone=False, feat_dim=D)
 print("params", sum(p.numel() for p in model.parameters()) / 1e6, "M", flush=True)

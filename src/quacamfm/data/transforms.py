@@ -193,8 +193,10 @@ def load_rgb(
 
 
 def read_image_hw(path: str | Path) -> tuple[int, int]:
-    """``(H, W)`` of an image from its header (no decode; EXIF orientation *not* applied,
-    unlike :func:`load_rgb`'s ``original_hw``).
+    """``(H, W)`` of an image from its header (no decode), *after* EXIF orientation: the size
+    of the image :func:`load_rgb` returns (its ``original_hw``), which is the image every
+    loader gives the model, so intrinsics converted with it match the pixels the model sees
+    (a phone photo stored landscape with orientation 6 is reported portrait).
 
     Raises:
         FileNotFoundError: ``path`` does not exist.
@@ -205,8 +207,9 @@ def read_image_hw(path: str | Path) -> tuple[int, int]:
         raise FileNotFoundError(f"image not found: {path}")
     try:
         with Image.open(path) as im:
-            return im.height, im.width
-    except (UnidentifiedImageError, OSError) as e:
+            orientation = im.getexif().get(0x0112, 1)
+            return (im.width, im.height) if orientation in _EXIF_SWAP else (im.height, im.width)
+    except (UnidentifiedImageError, OSError, SyntaxError) as e:
         raise ValueError(f"cannot read image {path}: {e}") from e
 
 

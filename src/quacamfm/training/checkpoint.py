@@ -128,8 +128,14 @@ def read_checkpoint(path: str | os.PathLike, map_location: str | torch.device = 
 
 def check_model_config(ckpt: dict, cfg: TrainConfig, path: str | os.PathLike) -> None:
     """Refuse a checkpoint written for another model configuration (``ValueError`` naming the
-    file and the differing keys)."""
+    file and the differing keys). A field missing from the saved config (added to
+    :class:`ModelConfig` after the checkpoint was written) counts as its default, so older
+    checkpoints keep loading as long as they match on every field they record."""
     saved = ckpt["config"].get("model", {})
+    try:
+        saved = type(cfg.model).from_dict(dict(saved)).to_dict()
+    except (TypeError, ValueError):
+        pass  # unknown keys or invalid values: compare the raw dicts, which names them
     want = cfg.model.to_dict()
     diff = sorted(k for k in set(saved) | set(want) if saved.get(k) != want.get(k))
     if diff:

@@ -4,9 +4,10 @@
   transformer 8 layers / 8 heads / FFN 1024, d_model 512, 3..30 frames, bf16 on GPU, EMA,
   long schedule). The paper gives no lr / batch / schedule; the values are PoseDiffusion-like
   choices (AdamW 1e-4, 64 images per GPU, 200k steps).
-* ``cpu``: EfficientNet-Lite0 (embedded ImageNet weights) frozen, its 2 x 2 pooled-grid features
-  cached once, 160 px, transformer 4 layers d=256, trained on the synthetic dataset on 2 CPU
-  cores. lr / steps / batch are meant to be overridden (``--steps``, ``--set optim.lr=...``).
+* ``cpu``: EfficientNet-Lite0 (embedded ImageNet weights) frozen, the map after its blocks[4]
+  pooled on a 4 x 4 grid at scales 1, 1/2, 1/3, standardised per dimension and cached once,
+  160 px, transformer 4 layers d=256, 22,000 steps (24 minutes on the 2-core development machine
+  with both cores) on the synthetic dataset. Override with ``--steps`` / ``--set optim.lr=...``.
 * ``tiny``: seconds, for tests: a tiny random CNN frozen with cached features, 32 px, one
   transformer layer of width 32.
 """
@@ -46,7 +47,7 @@ def _cpu() -> TrainConfig:
         ),
         data=DataConfig(kind="synthetic", n_range=(3, 20), images_per_batch=64, num_workers=0,
                         crop="center", augment=False, min_frames=10),
-        optim=OptimConfig(lr=3e-4, weight_decay=0.01, warmup_steps=300, total_steps=15000,
+        optim=OptimConfig(lr=3e-4, weight_decay=0.01, warmup_steps=300, total_steps=22000,
                           grad_clip=1.0, ema_decay=0.995, amp="none"),
         log_every=25, ckpt_every=500, cache_features=True, device="cpu",
     )
