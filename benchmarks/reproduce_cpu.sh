@@ -12,8 +12,8 @@ OUT=${OUT:-out}
 
 # 2. train QuacamFM, QuacamFM-lerp and the two learned baselines with the same preset and budget
 #    (frozen EfficientNet-Lite0, features cached once and shared; 22,000 steps each). QuacamFM ran
-#    alone with both cores (24 min); the others two at a time with one thread each (the thread count
-#    changes the wall time, not the recipe).
+#    alone with both cores (24 min); the others with one thread each, lerp beside PoseReg then
+#    Diffusion (the thread count changes the wall time, not the recipe).
 train() {  # threads, name, extra args
   OMP_NUM_THREADS=$1 quacamfm train --preset cpu --data "$DATA" --out "$RUNS/$2" \
     --set feature_cache_dir="$CACHE" "${@:3}"
@@ -21,8 +21,8 @@ train() {  # threads, name, extra args
 train 1 cpu_slerp --steps 1 --set ckpt_every=1000000 >/dev/null  # builds the shared feature cache
 rm -rf "$RUNS/cpu_slerp"
 train 2 cpu_slerp
-train 1 cpu_lerp --rotation-path lerp & train 1 cpu_posereg --method posereg & wait
-train 2 cpu_diffusion --method diffusion
+train 1 cpu_lerp --rotation-path lerp &
+(train 1 cpu_posereg --method posereg && train 1 cpu_diffusion --method diffusion) & wait
 
 # 3. the comparison tables at 10 frames and the accuracy-vs-N plots (same items and seeds)
 M=(--method "QuacamFM=quacamfm:$RUNS/cpu_slerp" --method "QuacamFM-lerp=quacamfm:$RUNS/cpu_lerp"
