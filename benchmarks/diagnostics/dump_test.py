@@ -1,18 +1,12 @@
-import os
-W = os.environ.get("QUACAMFM_DIAG_DIR", "diag")  # work folder of these scripts
-os.makedirs(W, exist_ok=True)
-DATA = os.environ.get("QUACAMFM_DATA", "data/synth_default")
-import json, time, torch
-from pathlib import Path
+"""The backbone features of the protocol test items at 10 frames -> test_{seen,unseen}.pt."""
+import time, torch
 from quacamfm.data.co3d import Co3dDataset
-from quacamfm.models.backbones import build_backbone
+from _common import W, ROOT, categories, lite0_with_hooks
 torch.set_num_threads(2)
-root = Path(DATA)
-meta = json.loads((root / "synth_meta.json").read_text())
-bb = build_backbone("efficientnet_lite0", weights=None, frozen=True, grid=2, scales=(1.0, 0.5, 1/3), input_size=160).eval()
+bb, _, _ = lite0_with_hooks((), scales=(1.0, 0.5, 1/3))
 for name in ("seen", "unseen"):
-    cats = meta["params"][f"{name}_categories"]
-    ds = Co3dDataset(root, categories=cats, split="test", num_frames=10, image_size=160, load_images=True, min_frames=10)
+    cats = categories(name)
+    ds = Co3dDataset(ROOT, categories=cats, split="test", num_frames=10, image_size=160, load_images=True, min_frames=10)
     out = []; t0 = time.time()
     for i in range(len(ds)):
         it = ds[i]
