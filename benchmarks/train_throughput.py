@@ -8,9 +8,13 @@
 * DDP: ``quacamfm train --preset tiny`` on a synthetic dataset under ``torch.distributed.run``
   with 1 and 2 processes (wall time of the whole command, start-up included).
 
+The ``cpu`` preset is timed as it stands (bf16 autocast, fused AdamW), in float32 and in float32
+with the for-loop AdamW, in interleaved rounds (medians reported, and their ratio).
+
 Usage::
 
-    python benchmarks/train_throughput.py [--steps 5] [--n 8] [--b 4] [--skip-paper] [--skip-ddp]
+    python benchmarks/train_throughput.py [--steps 5] [--n 8] [--b 4] [--rounds 3] [--skip-paper]
+        [--skip-ddp]
 """
 
 from __future__ import annotations
@@ -41,12 +45,17 @@ def _batch(b: int, n: int, feat_dim: int | None, image_size: int | None, gen: to
     return out
 
 
-def bench_preset(name: str, steps: int, b: int, n: int) -> float:
+def bench_preset(name: str, steps: int, b: int, n: int, amp: str | None = None,
+                 fused: bool = True) -> float:
+    """Median step time of preset ``name`` (its own ``optim.amp`` unless ``amp`` is given; the
+    library's fused AdamW unless ``fused=False``)."""
     from quacamfm.models.methods import build_model
     from quacamfm.training.presets import get_preset
-    from quacamfm.training.trainer import build_optimizer
+    from quacamfm.training.trainer import amp_dtype, autocast_context, build_optimizer
 
     cfg = get_preset(name)
+    if amp is not None:
+        cfg.optim.amp = amp
     if name == "paper":
         cfg.model.backbone_weights = "random"
         model = build_model(cfg.model, build_backbone=True)
@@ -55,22 +64,29 @@ def bench_preset(name: str, steps: int, b: int, n: int) -> float:
         model = build_model(cfg.model, build_backbone=False)
         feat_dim, size = model.feat_dim, None
     opt = build_optimizer(model, cfg)
+    if not fused:
+        groups = [{"params": g["params"], "weight_decay": g["weight_decay"]}
+                  for g in opt.param_groups]
+        opt = torch.optim.AdamW(groups, lr=cfg.optim.lr, foreach=False)
+    dtype = amp_dtype(cfg.optim.amp, "cpu")
     gen = torch.Generator().manual_seed(0)
     batch = _batch(b, n, feat_dim, size, gen)
     model.train()
     times = []
-    for _ in range(steps + 1):  # first step is warm-up
+    for _ in range(steps + 2):  # the first two steps are warm-up
         t0 = time.perf_counter()
         opt.zero_grad(set_to_none=True)
-        loss, _ = model.compute_loss(batch, gen)
+        with autocast_context("cpu", dtype):
+            loss, _ = model.compute_loss(batch, gen)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
         opt.step()
         times.append(time.perf_counter() - t0)
-    per_step = sum(times[1:]) / steps
+    per_step = sorted(times[2:])[steps // 2]
     sps = b / per_step
-    print(f"{name:6s} preset: B={b} N={n} time_repeats={cfg.model.time_repeats}: "
-          f"{per_step * 1000:.1f} ms/step, {sps:.2f} samples/s, {sps * n:.1f} images/s "
+    print(f"{name:6s} preset, amp={cfg.optim.amp}, {'fused' if fused else 'for-loop'} AdamW: "
+          f"B={b} N={n} time_repeats={cfg.model.time_repeats}: median {per_step * 1000:.1f} "
+          f"ms/step, {sps:.2f} samples/s, {sps * n:.1f} images/s "
           f"(threads={torch.get_num_threads()})")
     return sps
 
@@ -115,10 +131,22 @@ def main() -> None:
     ap.add_argument("--b", type=int, default=4, help="samples per batch")
     ap.add_argument("--n", type=int, default=8, help="frames per sample")
     ap.add_argument("--ddp-steps", type=int, default=20)
+    ap.add_argument("--rounds", type=int, default=3, help="rounds of the cpu-preset comparison")
     ap.add_argument("--skip-paper", action="store_true")
     ap.add_argument("--skip-ddp", action="store_true")
     args = ap.parse_args()
-    bench_preset("cpu", args.steps, args.b, args.n)
+    # the cpu preset as it stands, then without bf16 and with the for-loop AdamW of earlier
+    # releases, interleaved so that the machine's load drifts alike over all three
+    rates: dict[str, list[float]] = {"preset": [], "float32": [], "float32, for-loop": []}
+    for _ in range(args.rounds):
+        rates["preset"].append(bench_preset("cpu", args.steps, args.b, args.n))
+        rates["float32"].append(bench_preset("cpu", args.steps, args.b, args.n, amp="none"))
+        rates["float32, for-loop"].append(
+            bench_preset("cpu", args.steps, args.b, args.n, amp="none", fused=False))
+    med = {k: sorted(v)[len(v) // 2] for k, v in rates.items()}
+    print("cpu preset, median samples/s over rounds: " + ", ".join(
+        f"{k} {v:.1f}" for k, v in med.items()) + f"; preset / float32 for-loop = "
+        f"{med['preset'] / med['float32, for-loop']:.2f}x")
     if not args.skip_paper:
         bench_preset("paper", max(1, args.steps // 2), max(1, args.b // 2), args.n)
     if not args.skip_ddp:

@@ -28,8 +28,8 @@ import torch.nn.functional as F
 
 from quacamfm.geometry.quaternion import quat_canonical_sign, rotmat_to_quat
 from quacamfm.models.config import ModelConfig
-from quacamfm.models.pose_flow import SampleOutput, recanonicalize
-from quacamfm.models.velocity import FrameTokenTransformer
+from quacamfm.models.pose_flow import SampleOutput, geometry_precision, recanonicalize
+from quacamfm.models.velocity import FrameTokenTransformer, full_precision_dtype
 
 from .posereg import TrunkPoseModel, _make_predictor_class, _output
 
@@ -83,8 +83,8 @@ class DiffusionModel(TrunkPoseModel):
         """Predicted noise ``(B, N, 7)`` at noisy state ``x (B, N, 7)`` and steps ``n (B,)``, from
         the image tokens ``tok = net.frame_tokens(feats)`` ``(B, N, d_model)`` (computed once per
         sample and reused over the time repeats, the T steps and the hypotheses)."""
-        t = n.to(tok.dtype) / self.num_steps
-        return self.net.forward_tokens(tok, x, t)["eps"]
+        t = n.to(x.dtype) / self.num_steps
+        return self.net.forward_tokens(tok, x, t)["eps"].to(x.dtype)
 
     def trunk_inputs(self, feats: torch.Tensor) -> torch.Tensor:
         """The image tokens of ``feats``: the per-sample input of :meth:`denoise`."""
@@ -114,10 +114,12 @@ class DiffusionModel(TrunkPoseModel):
         gdev = generator.device
         n = torch.randint(0, self.num_steps, (r * B,), generator=generator, device=gdev)
         eps = torch.randn(r * B, N, self.state_dim, generator=generator, device=gdev,
-                          dtype=feats.dtype)
+                          dtype=x0.dtype)
         n, eps = n.to(feats.device), eps.to(feats.device)
         x_n = self.q_sample(x0, n, eps)
-        loss = F.mse_loss(self.denoise(tok_r, x_n, n), eps)
+        eps_hat = self.denoise(tok_r, x_n, n)
+        with geometry_precision(feats.device):
+            loss = F.mse_loss(eps_hat, eps)
         v = float(loss.detach())
         if not torch.isfinite(torch.tensor(v)):
             raise FloatingPointError(f"loss part 'eps' is not finite ({v})")
@@ -138,9 +140,9 @@ class DiffusionModel(TrunkPoseModel):
         tok = self.trunk_inputs(feats).repeat_interleave(K, dim=0)  # once for all T steps
         gdev = generator.device
         x = torch.randn(B * K, N, self.state_dim, generator=generator, device=gdev,
-                        dtype=feats.dtype).to(feats.device)
-        betas = self.betas.to(feats)
-        abar = self.alpha_bars.to(feats)
+                        dtype=full_precision_dtype(feats.dtype)).to(feats.device)
+        betas = self.betas.to(x)
+        abar = self.alpha_bars.to(x)
         traj = [x] if record else None
         for n in range(self.num_steps - 1, -1, -1):
             nn_ = torch.full((B * K,), n, device=feats.device, dtype=torch.long)

@@ -31,8 +31,13 @@ from torch import nn
 
 from quacamfm.geometry.quaternion import quat_canonical_sign, quat_to_rotmat, rotmat_to_quat
 from quacamfm.models.config import ModelConfig
-from quacamfm.models.pose_flow import PoseFlowModel, SampleOutput, recanonicalize
-from quacamfm.models.velocity import FrameTokenTransformer
+from quacamfm.models.pose_flow import (
+    PoseFlowModel,
+    SampleOutput,
+    geometry_precision,
+    recanonicalize,
+)
+from quacamfm.models.velocity import FrameTokenTransformer, full_precision_dtype
 
 __all__ = ["TrunkPoseModel", "PoseRegModel", "rot6d_to_rotmat", "PoseRegPredictor"]
 
@@ -66,8 +71,9 @@ class TrunkPoseModel(nn.Module):
             if key not in batch:
                 raise ValueError(f"batch is missing the target '{key}'")
         B, N = feats.shape[:2]
-        R1 = batch["R_cam_from_world"].to(feats)
-        t1 = batch["t_cam_from_world"].to(feats)
+        dt = full_precision_dtype(feats.dtype)  # targets and losses stay >= float32 under autocast
+        R1 = batch["R_cam_from_world"].to(device=feats.device, dtype=dt)
+        t1 = batch["t_cam_from_world"].to(device=feats.device, dtype=dt)
         if R1.shape != (B, N, 3, 3) or t1.shape != (B, N, 3):
             raise ValueError(
                 f"targets must be R_cam_from_world ({B}, {N}, 3, 3) and t_cam_from_world "
@@ -115,8 +121,9 @@ class PoseRegModel(TrunkPoseModel):
 
     def regress(self, feats: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """``feats (B, N, D)`` -> ``R (B, N, 3, 3)``, ``t (B, N, 3)`` (one pass)."""
-        out = self.net(feats)
-        return rot6d_to_rotmat(out["rot"]), out["trans"]
+        out = self.net(feats)  # float32 outputs (FrameTokenTransformer), even under autocast
+        with geometry_precision(feats.device):
+            return rot6d_to_rotmat(out["rot"]), out["trans"]
 
     def trunk_pass(self, feats: torch.Tensor, generator: torch.Generator) -> dict:
         """One trunk evaluation (what ``bench`` times as the per-step network cost)."""
@@ -131,7 +138,8 @@ class PoseRegModel(TrunkPoseModel):
         feats = self._features(batch)
         R1, t1 = self._targets(batch, feats)
         R_hat, t_hat = self.regress(feats)
-        losses = {"rot": F.l1_loss(R_hat, R1), "trans": F.l1_loss(t_hat, t1)}
+        with geometry_precision(feats.device):
+            losses = {"rot": F.l1_loss(R_hat, R1), "trans": F.l1_loss(t_hat, t1)}
         parts = {k: float(v.detach()) for k, v in losses.items()}
         for k, v in parts.items():
             if v != v or v in (float("inf"), float("-inf")):

@@ -51,9 +51,9 @@ from ..geometry.quaternion import (
     rotmat_to_quat,
 )
 from .config import ModelConfig
-from .velocity import FrameTokenTransformer
+from .velocity import FrameTokenTransformer, full_precision_dtype
 
-__all__ = ["PoseFlowModel", "SampleOutput", "recanonicalize"]
+__all__ = ["PoseFlowModel", "SampleOutput", "recanonicalize", "geometry_precision"]
 
 
 @dataclass
@@ -79,11 +79,22 @@ class SampleOutput:
 
 def recanonicalize(q: torch.Tensor, tau: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """Make frame 0 the identity: ``q (..., N, 4)`` XYZW, ``tau (..., N, 3)`` cam_from_world ->
-    ``q_i (x) q_0^-1`` and ``tau_i - R(q_i') tau_0`` (relative poses unchanged)."""
-    q_new = quat_mul(q, quat_inv(q[..., :1, :]))
-    q_new = q_new / q_new.norm(dim=-1, keepdim=True)
-    tau_new = tau - (quat_to_rotmat(q_new) @ tau[..., :1, :, None])[..., 0]
+    ``q_i (x) q_0^-1`` and ``tau_i - R(q_i') tau_0`` (relative poses unchanged). Runs at the
+    inputs' precision even inside an autocast region."""
+    with geometry_precision(q.device):
+        q_new = quat_mul(q, quat_inv(q[..., :1, :]))
+        q_new = q_new / q_new.norm(dim=-1, keepdim=True)
+        tau_new = tau - (quat_to_rotmat(q_new) @ tau[..., :1, :, None])[..., 0]
     return q_new, tau_new
+
+
+def geometry_precision(device: torch.device | str):
+    """Context in which autocast is off: the geometry around the network (targets, paths,
+    endpoint reconstruction, losses, re-canonicalisation) runs in float32 (or float64) while a
+    surrounding ``torch.autocast`` lowers only the network's matrix products. In bf16 a product
+    ``R^T R`` is off by ~1e-2, enough to fail the rotation check and to blur a 15-degree
+    threshold."""
+    return torch.autocast(device_type=torch.device(device).type, enabled=False)
 
 
 class PoseFlowModel(nn.Module):
@@ -205,11 +216,13 @@ class PoseFlowModel(nn.Module):
                 f"q_t must be ({B}, {N}, 4) and tau_t ({B}, {N}, 3), got {tuple(q_t.shape)} "
                 f"and {tuple(tau_t.shape)}"
             )
-        t = torch.as_tensor(t, dtype=tok.dtype, device=tok.device)
+        t = torch.as_tensor(t, dtype=full_precision_dtype(q_t.dtype), device=tok.device)
         if t.ndim == 0:
             t = t.expand(B)
-        out = self.net.forward_tokens(tok, self.pose_input(q_t, tau_t), t)
-        return out["rot"], out["trans"]
+        with geometry_precision(tok.device):
+            pose = self.pose_input(q_t, tau_t)
+        out = self.net.forward_tokens(tok, pose, t)
+        return out["rot"].to(q_t.dtype), out["trans"].to(tau_t.dtype)
 
     # ------------------------------------------------------------------ training
 
@@ -231,44 +244,49 @@ class PoseFlowModel(nn.Module):
         for key in ("R_cam_from_world", "t_cam_from_world"):
             if key not in batch:
                 raise ValueError(f"batch is missing the target '{key}'")
-        feats = self._features(batch)
+        feats = self._features(batch)  # backbone and network: under the caller's autocast
         B, N = feats.shape[:2]
-        R1 = batch["R_cam_from_world"].to(feats)
-        tau1 = batch["t_cam_from_world"].to(feats)
-        if R1.shape != (B, N, 3, 3) or tau1.shape != (B, N, 3):
-            raise ValueError(
-                f"targets must be R_cam_from_world ({B}, {N}, 3, 3) and t_cam_from_world "
-                f"({B}, {N}, 3), got {tuple(R1.shape)} and {tuple(tau1.shape)}"
-            )
-        check_rotmat(R1, "batch['R_cam_from_world']")
+        dev = feats.device
+        dt = full_precision_dtype(feats.dtype)  # poses, paths and losses: >= float32
+        with geometry_precision(dev):
+            R1 = batch["R_cam_from_world"].to(device=dev, dtype=dt)
+            tau1 = batch["t_cam_from_world"].to(device=dev, dtype=dt)
+            if R1.shape != (B, N, 3, 3) or tau1.shape != (B, N, 3):
+                raise ValueError(
+                    f"targets must be R_cam_from_world ({B}, {N}, 3, 3) and t_cam_from_world "
+                    f"({B}, {N}, 3), got {tuple(R1.shape)} and {tuple(tau1.shape)}"
+                )
+            check_rotmat(R1, "batch['R_cam_from_world']")
         r = self.cfg.time_repeats
         tok_r = self.net.frame_tokens(feats).repeat(r, 1, 1)  # image tokens computed once
-        R1 = R1.repeat(r, 1, 1, 1)
-        tau1 = tau1.repeat(r, 1, 1)
-        q1 = rotmat_to_quat(R1, check=False)
-        gdev = generator.device
-        q0, tau0 = self.prior.sample((r * B, N), generator, dtype=feats.dtype, device=gdev)
-        t = torch.rand(r * B, generator=generator, dtype=feats.dtype, device=gdev)
-        q0, tau0, t = q0.to(feats.device), tau0.to(feats.device), t.to(feats.device)
+        with geometry_precision(dev):
+            R1 = R1.repeat(r, 1, 1, 1)
+            tau1 = tau1.repeat(r, 1, 1)
+            q1 = rotmat_to_quat(R1, check=False)
+            gdev = generator.device
+            q0, tau0 = self.prior.sample((r * B, N), generator, dtype=dt, device=gdev)
+            t = torch.rand(r * B, generator=generator, dtype=dt, device=gdev)
+            q0, tau0, t = q0.to(dev), tau0.to(dev), t.to(dev)
+            rot = self.path.sample(q0, q1, t[:, None])
+            trans = self.trans_path.sample(tau0, tau1, t[:, None])
 
-        rot = self.path.sample(q0, q1, t[:, None])
-        trans = self.trans_path.sample(tau0, tau1, t[:, None])
         v_rot, v_trans = self.velocity_from_tokens(tok_r, rot.x_t, trans.x_t, t)
 
-        rem = (1.0 - t)[:, None, None]
-        if self.path.manifold == "sphere":
-            q1_hat = quat_mul(rot.x_t, quat_exp(rem * v_rot))
-        else:
-            q1_hat = rot.x_t + rem * v_rot
-            q1_hat = q1_hat / q1_hat.norm(dim=-1, keepdim=True).clamp_min(1e-8)
-        tau1_hat = trans.x_t + rem * v_trans
+        with geometry_precision(dev):
+            rem = (1.0 - t)[:, None, None]
+            if self.path.manifold == "sphere":
+                q1_hat = quat_mul(rot.x_t, quat_exp(rem * v_rot))
+            else:
+                q1_hat = rot.x_t + rem * v_rot
+                q1_hat = q1_hat / q1_hat.norm(dim=-1, keepdim=True).clamp_min(1e-8)
+            tau1_hat = trans.x_t + rem * v_trans
 
-        losses = {
-            "omega": F.l1_loss(v_rot, rot.velocity),
-            "taudot": F.l1_loss(v_trans, trans.velocity),
-            "rot": F.l1_loss(quat_to_rotmat(q1_hat), R1),
-            "trans": F.l1_loss(tau1_hat, tau1),
-        }
+            losses = {
+                "omega": F.l1_loss(v_rot, rot.velocity),
+                "taudot": F.l1_loss(v_trans, trans.velocity),
+                "rot": F.l1_loss(quat_to_rotmat(q1_hat), R1),
+                "trans": F.l1_loss(tau1_hat, tau1),
+            }
         cfg = self.cfg
         weights = {
             "omega": cfg.loss_w_omega,
@@ -314,8 +332,9 @@ class PoseFlowModel(nn.Module):
         B, N = feats.shape[:2]
         # image tokens once for all steps and hypotheses: (B*K, N, d), row b*K + k
         tok = self.net.frame_tokens(feats).repeat_interleave(K, dim=0)
-        q0, tau0 = self.prior.sample(
-            (B * K, N), generator, dtype=feats.dtype, device=generator.device
+        q0, tau0 = self.prior.sample(  # the state stays >= float32 under autocast
+            (B * K, N), generator, dtype=full_precision_dtype(feats.dtype),
+            device=generator.device
         )
         q0, tau0 = q0.to(feats.device), tau0.to(feats.device)
 

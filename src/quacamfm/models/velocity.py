@@ -36,8 +36,18 @@ __all__ = [
     "SinusoidalTimeEmbedding",
     "FrameTokenTransformer",
     "reference_indicator",
+    "full_precision_dtype",
     "set_feature_statistics",
 ]
+
+
+def full_precision_dtype(dtype: torch.dtype) -> torch.dtype:
+    """``dtype`` promoted to at least float32 (bf16 / fp16 -> float32; float64 stays)."""
+    return torch.promote_types(dtype, torch.float32)
+
+
+def _full(x: torch.Tensor) -> torch.Tensor:
+    return x.to(full_precision_dtype(x.dtype))
 
 
 def reference_indicator(batch: int, n: int, like: torch.Tensor) -> torch.Tensor:
@@ -171,18 +181,22 @@ class FrameTokenTransformer(nn.Module):
                 f"tok must have shape (B, N, {self.feat_proj.out_features}), got {tuple(tok.shape)}"
             )
         B, N, _ = tok.shape
+        wdt = self.feat_proj.weight.dtype  # inputs in the weights' dtype; autocast lowers matmuls
         if self.pose_embed is not None:
             if pose is None or pose.shape != (B, N, self.pose_dim):
                 got = None if pose is None else tuple(pose.shape)
                 raise ValueError(f"pose must have shape ({B}, {N}, {self.pose_dim}), got {got}")
-            tok = tok + self.pose_embed(pose.to(tok.dtype))
+            tok = tok + self.pose_embed(pose.to(wdt))
         if self.time_embed is not None:
             if t is None or t.shape != (B,):
                 got = None if t is None else tuple(t.shape)
                 raise ValueError(f"t must have shape ({B},), got {got}")
-            tok = tok + self.time_embed(t.to(tok.dtype))[:, None, :]
+            # the sinusoids see t at full precision (a bf16 t is off by up to 2e-3, i.e. by up
+            # to 2 rad at the highest frequency); autocast lowers only the matrix products
+            tok = tok + self.time_embed(t.to(full_precision_dtype(wdt)))[:, None, :]
         h = self.encoder(tok)
-        return {name: head(h) for name, head in self.heads.items()}
+        # outputs leave the network at (at least) float32, whatever autocast ran inside
+        return {name: _full(head(h)) for name, head in self.heads.items()}
 
     def forward(
         self,

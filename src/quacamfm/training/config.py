@@ -89,7 +89,8 @@ class OptimConfig:
     min_lr_ratio: float = _f(0.0, "final learning rate as a fraction of lr")
     grad_clip: float | None = _f(1.0, "clip the global gradient norm to this (None = off)")
     ema_decay: float | None = _f(None, "EMA decay of the weights (None = no EMA)")
-    amp: str = _f("none", "mixed precision on CUDA only: 'none', 'bf16' or 'fp16'")
+    amp: str = _f("none", "mixed precision of the network: 'none', 'bf16' (CUDA or CPU) or "
+                  "'fp16' (CUDA only)")
 
     def __post_init__(self) -> None:
         self.betas = tuple(float(b) for b in self.betas)

@@ -10,8 +10,13 @@
   crop) and the transformer trains on :class:`~quacamfm.models.feature_cache.CachedFeatureDataset`;
 * the model from ``models.methods.build_model``, wrapped in ``DistributedDataParallel`` when
   ``WORLD_SIZE > 1``; AdamW (no weight decay on biases and norms), linear warm-up + cosine,
-  global-norm clipping, autocast bf16/fp16 on CUDA only, optional EMA
-  (``torch.optim.swa_utils.AveragedModel``).
+  global-norm clipping, optional EMA (``torch.optim.swa_utils.AveragedModel``);
+* mixed precision (``optim.amp``): autocast bf16 on CUDA or CPU, fp16 (with a gradient scaler) on
+  CUDA. Autocast lowers the network's matrix products only: the models keep poses, paths and
+  losses in float32 (:func:`~quacamfm.models.pose_flow.geometry_precision`). On CPU, bf16 pays
+  off where the CPU has bf16 matrix units (AMX, AVX512-BF16); attention then runs on PyTorch's
+  "math" kernel, since the fused CPU attention kernel is far slower backwards in bf16 than in
+  float32 (README, "Training throughput").
 
 Reproducibility: model init from ``seed``; batches from the sampler seeded by ``seed`` (epoch
 and position within the epoch are checkpointed); per-item frame draws / augmentation seeded by
@@ -26,6 +31,7 @@ import contextlib
 import math
 import random
 import time
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -57,6 +63,8 @@ __all__ = [
     "NonFiniteLossError",
     "Trainer",
     "TrainResult",
+    "amp_dtype",
+    "autocast_context",
     "build_dataset",
     "build_optimizer",
     "flow_generator_seed",
@@ -130,8 +138,50 @@ def build_dataset(cfg: TrainConfig, load_images: bool = True) -> Any:
     )
 
 
+def amp_dtype(amp: str, device: torch.device | str) -> torch.dtype | None:
+    """The autocast dtype of ``OptimConfig.amp`` on ``device`` (``None`` for 'none'); 'fp16'
+    off CUDA is refused (it needs a gradient scaler)."""
+    device = torch.device(device)
+    if amp == "none":
+        return None
+    if amp == "fp16" and device.type != "cuda":
+        raise ValueError(f"optim.amp='fp16' needs a CUDA device (it runs with a gradient "
+                         f"scaler); this run is on {device.type!r}: use 'bf16' or 'none'")
+    if amp not in ("bf16", "fp16"):
+        raise ValueError(f"optim.amp must be 'none', 'bf16' or 'fp16', got {amp!r}")
+    return torch.bfloat16 if amp == "bf16" else torch.float16
+
+
+def _cpu_has_bf16() -> bool:
+    try:
+        return bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
+    except (AttributeError, RuntimeError):  # pragma: no cover - builds without oneDNN
+        return False
+
+
+def autocast_context(device: torch.device | str,
+                     dtype: torch.dtype | None) -> contextlib.AbstractContextManager:
+    """Autocast to ``dtype`` on ``device`` (a no-op for ``None``). On CPU, attention runs on the
+    "math" kernel inside it: the fused CPU kernel's backward pass is several times slower in bf16
+    than in float32 (cpu preset: 297 ms against 40 ms over 30 steps), the math kernel's is not."""
+    if dtype is None:
+        return contextlib.nullcontext()
+    device = torch.device(device)
+    stack = contextlib.ExitStack()
+    stack.enter_context(torch.autocast(device_type=device.type, dtype=dtype))
+    if device.type == "cpu":
+        from torch.nn.attention import SDPBackend, sdpa_kernel
+
+        stack.enter_context(sdpa_kernel(SDPBackend.MATH))
+    return stack
+
+
+_FUSED_DTYPES = (torch.float32, torch.float64, torch.float16, torch.bfloat16)
+
+
 def build_optimizer(model: nn.Module, cfg: TrainConfig) -> torch.optim.AdamW:
-    """AdamW over trainable parameters; no weight decay on 0/1-d tensors (biases, norms)."""
+    """AdamW over trainable parameters; no weight decay on 0/1-d tensors (biases, norms); the
+    fused implementation where every parameter allows it (CPU or CUDA, floating point)."""
     decay, no_decay = [], []
     for _, p in model.named_parameters():
         if not p.requires_grad:
@@ -142,7 +192,11 @@ def build_optimizer(model: nn.Module, cfg: TrainConfig) -> torch.optim.AdamW:
     o = cfg.optim
     groups = [{"params": decay, "weight_decay": o.weight_decay},
               {"params": no_decay, "weight_decay": 0.0}]
-    return torch.optim.AdamW(groups, lr=o.lr, betas=tuple(o.betas))
+    params = decay + no_decay
+    # the fused kernel: one pass over all tensors instead of ~10 small ops per tensor (on this
+    # 2-core CPU the cpu preset's optimiser step takes 3.6 ms instead of ~12 ms)
+    fused = all(p.device.type in ("cpu", "cuda") and p.dtype in _FUSED_DTYPES for p in params)
+    return torch.optim.AdamW(groups, lr=o.lr, betas=tuple(o.betas), fused=fused or None)
 
 
 class _LossModule(nn.Module):
@@ -229,9 +283,12 @@ class Trainer:
         o = cfg.optim
         self.scheduler = build_scheduler(self.optimizer, o.warmup_steps, o.total_steps,
                                          o.min_lr_ratio)
-        self.amp_dtype = None
-        if self.device.type == "cuda" and o.amp != "none":
-            self.amp_dtype = torch.bfloat16 if o.amp == "bf16" else torch.float16
+        self.amp_dtype = amp_dtype(o.amp, self.device)
+        if self.amp_dtype is torch.bfloat16 and self.device.type == "cpu" and \
+                self.dist.is_main and not _cpu_has_bf16():
+            warnings.warn("optim.amp='bf16' on a CPU without native bf16 support (AVX512-BF16 /"
+                          " AMX): training will be slower than in float32; pass --set "
+                          "optim.amp=none", stacklevel=2)
         self.scaler = torch.amp.GradScaler("cuda") if self.amp_dtype == torch.float16 else None
         self.ema = None
         if o.ema_decay is not None:
@@ -371,10 +428,8 @@ class Trainer:
         )
         return loader, len(batches)
 
-    def _autocast(self):
-        if self.amp_dtype is None:
-            return contextlib.nullcontext()
-        return torch.autocast(device_type="cuda", dtype=self.amp_dtype)
+    def _autocast(self) -> contextlib.AbstractContextManager:
+        return autocast_context(self.device, self.amp_dtype)
 
     def _check_finite(self, loss: torch.Tensor, batch: dict) -> None:
         bad = torch.tensor([0.0 if torch.isfinite(loss.detach()).all() else 1.0],
