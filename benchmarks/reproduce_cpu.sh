@@ -11,9 +11,9 @@ OUT=${OUT:-out}
 [ -d "$DATA" ] || quacamfm synth "$DATA" --preset default --seed 0 --workers 2
 
 # 2. train QuacamFM, QuacamFM-lerp and the two learned baselines with the same preset and budget
-#    (frozen EfficientNet-Lite0, features cached once and shared; 22,000 steps each). QuacamFM ran
-#    alone with both cores (24 min); the others with one thread each, lerp beside PoseReg then
-#    Diffusion (the thread count changes the wall time, not the recipe).
+#    (frozen EfficientNet-Lite0, features cached once and shared; bf16 autocast, 32,000 steps
+#    each). QuacamFM ran alone with both cores (27 min); the others with one thread each, lerp
+#    beside PoseReg then Diffusion (the thread count changes the wall time, not the recipe).
 train() {  # threads, name, extra args
   OMP_NUM_THREADS=$1 quacamfm train --preset cpu --data "$DATA" --out "$RUNS/$2" \
     --set feature_cache_dir="$CACHE" "${@:3}"
@@ -40,7 +40,9 @@ quacamfm eval --method "QuacamFM-guided=quacamfm-guided:$RUNS/cpu_slerp" \
 python -m quacamfm.baselines.uncertainty --method "quacamfm:$RUNS/cpu_slerp" \
   --dataset "synthetic:$DATA:all" --frames 10 --k 8 --max-sequences 4 --json "$OUT/uncertainty.json"
 
-# 4. speed
+# 4. speed: inference, and training throughput (cpu preset as it stands / float32 / float32 with
+#    the for-loop AdamW, interleaved rounds; paper preset; 1- vs 2-process DDP)
+OMP_NUM_THREADS=2 python benchmarks/train_throughput.py --steps 20 --b 6 --n 10 --rounds 5
 quacamfm bench --method "QuacamFM=quacamfm:$RUNS/cpu_slerp" --method "QuacamFM-lerp=quacamfm:$RUNS/cpu_lerp" \
   --method "PoseReg=posereg:$RUNS/cpu_posereg" --method "Diffusion=diffusion:$RUNS/cpu_diffusion" \
   --frames 5,10,20 --steps 30 --repeats 5 --out "$OUT/bench"
