@@ -149,9 +149,9 @@ def test_tiny_trains_end_to_end_and_reloads(synth_root, cache_dir, tmp_path):
         assert torch.equal(v, ckpt["model"][k]), k
 
 
-@pytest.mark.parametrize("standardize", [False, True])
-def test_resume_is_exact(synth_root, cache_dir, tmp_path, standardize):
-    over = {"model.feature_standardize": standardize}
+@pytest.mark.parametrize("standardize,amp", [(False, "none"), (True, "none"), (True, "bf16")])
+def test_resume_is_exact(synth_root, cache_dir, tmp_path, standardize, amp):
+    over = {"model.feature_standardize": standardize, "optim.amp": amp}
     full = tiny_cfg(synth_root, cache_dir, tmp_path / "full", **over)
     Trainer(full).fit()
     a = read_checkpoint(tmp_path / "full")
