@@ -10,20 +10,12 @@ import torch
 from quacamfm.baselines import QuacamfmLerpModel
 from quacamfm.baselines.diffusion import DiffusionModel, linear_beta_schedule
 from quacamfm.baselines.posereg import PoseRegModel, rot6d_to_rotmat
-from quacamfm.data.synthetic import generate_dataset
 from quacamfm.evaluation.predictors import PREDICTORS, build_predictor
 from quacamfm.evaluation.runner import build_dataset, run_eval
 from quacamfm.geometry.quaternion import quat_to_rotmat
 from quacamfm.models.config import ModelConfig
 from quacamfm.models.methods import METHODS, build_model
 from quacamfm.training import Trainer, apply_overrides, get_preset, load_checkpoint
-
-
-@pytest.fixture(scope="module")
-def synth_root(tmp_path_factory):
-    root = tmp_path_factory.mktemp("synth") / "data"
-    generate_dataset(root, preset="tiny", seed=0, progress=False)
-    return root
 
 
 @pytest.fixture(scope="module")

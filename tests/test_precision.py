@@ -13,7 +13,6 @@ import pytest
 import torch
 from scipy.spatial.transform import Rotation
 
-from quacamfm.data.synthetic import generate_dataset
 from quacamfm.models.config import ModelConfig
 from quacamfm.models.methods import build_model
 from quacamfm.models.pose_flow import geometry_precision, recanonicalize
@@ -114,13 +113,6 @@ def test_time_input_is_not_rounded_to_bf16():
 
 
 # ---------------------------------------------------------------------------- trainer
-
-
-@pytest.fixture(scope="module")
-def synth_root(tmp_path_factory):
-    root = tmp_path_factory.mktemp("synth") / "data"
-    generate_dataset(root, preset="tiny", seed=0, progress=False)
-    return root
 
 
 def _cfg(synth_root, tmp_path, **over):

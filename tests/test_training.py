@@ -11,7 +11,6 @@ import pytest
 import torch
 
 from quacamfm.cli.main import main as cli_main
-from quacamfm.data.synthetic import generate_dataset
 from quacamfm.models.methods import build_model
 from quacamfm.training import (
     NonFiniteLossError,
@@ -24,13 +23,6 @@ from quacamfm.training import (
     read_checkpoint,
 )
 from quacamfm.training.schedule import build_scheduler, warmup_cosine_factor
-
-
-@pytest.fixture(scope="module")
-def synth_root(tmp_path_factory):
-    root = tmp_path_factory.mktemp("synth") / "data"
-    generate_dataset(root, preset="tiny", seed=0, progress=False)
-    return root
 
 
 @pytest.fixture(scope="module")
