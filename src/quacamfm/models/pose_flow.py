@@ -248,6 +248,8 @@ class PoseFlowModel(nn.Module):
         B, N = feats.shape[:2]
         dev = feats.device
         dt = full_precision_dtype(feats.dtype)  # poses, paths and losses: >= float32
+        r = self.cfg.time_repeats
+        tok_r = self.net.frame_tokens(feats).repeat(r, 1, 1)  # image tokens computed once
         with geometry_precision(dev):
             R1 = batch["R_cam_from_world"].to(device=dev, dtype=dt)
             tau1 = batch["t_cam_from_world"].to(device=dev, dtype=dt)
@@ -257,9 +259,6 @@ class PoseFlowModel(nn.Module):
                     f"({B}, {N}, 3), got {tuple(R1.shape)} and {tuple(tau1.shape)}"
                 )
             check_rotmat(R1, "batch['R_cam_from_world']")
-        r = self.cfg.time_repeats
-        tok_r = self.net.frame_tokens(feats).repeat(r, 1, 1)  # image tokens computed once
-        with geometry_precision(dev):
             R1 = R1.repeat(r, 1, 1, 1)
             tau1 = tau1.repeat(r, 1, 1)
             q1 = rotmat_to_quat(R1, check=False)

@@ -54,7 +54,7 @@ from .checkpoint import (
     restore_rng,
     save_checkpoint,
 )
-from .config import TrainConfig, save_config
+from .config import AMP_MODES, TrainConfig, save_config
 from .distributed import DistInfo, all_reduce_mean, barrier, init_distributed
 from .logging import MetricLogger
 from .schedule import build_scheduler
@@ -147,8 +147,8 @@ def amp_dtype(amp: str, device: torch.device | str) -> torch.dtype | None:
     if amp == "fp16" and device.type != "cuda":
         raise ValueError(f"optim.amp='fp16' needs a CUDA device (it runs with a gradient "
                          f"scaler); this run is on {device.type!r}: use 'bf16' or 'none'")
-    if amp not in ("bf16", "fp16"):
-        raise ValueError(f"optim.amp must be 'none', 'bf16' or 'fp16', got {amp!r}")
+    if amp not in AMP_MODES:
+        raise ValueError(f"optim.amp must be one of {AMP_MODES}, got {amp!r}")
     return torch.bfloat16 if amp == "bf16" else torch.float16
 
 
