@@ -293,6 +293,39 @@ def test_diffusion_trajectory_thinned_in_viewer(folder, ckpt, tmp_path):
     assert m["name"] == "diffusion" and len(m["times"]) == len(m["R"]) <= 61
     assert m["times"][0] == 0.0 and m["times"][-1] == 1.0
     # the last state shown is the exported prediction of that method
-    C = -(run.R[run.medoid].transpose(-1, -2) @ run.t[run.medoid][..., None])[..., 0]
+    C = -(run.R_export.transpose(-1, -2) @ run.t_export[..., None])[..., 0]
     np.testing.assert_allclose(m["C"][-1], C.numpy(), rtol=1e-4, atol=1e-4)
     assert "gt" in m  # ground truth aligned to this method's own prediction
+
+
+def test_k_hypotheses_export_their_consensus_or_medoid(export, folder, ckpt, tmp_path):
+    from quacamfm.baselines.consensus import consensus_pose
+
+    res, out = export  # K = 3, default aggregate
+    run = res.runs[0]
+    assert run.selection == "consensus"
+    c = consensus_pose(run.R, run.t)
+    R0 = c.R_cam_from_world[0]
+    # exported = the consensus re-expressed with camera 0 as the world frame
+    np.testing.assert_allclose(run.R_export.numpy(), (c.R_cam_from_world @ R0.T).numpy(),
+                               atol=1e-9)
+    np.testing.assert_allclose(run.R_export[0].numpy(), np.eye(3), atol=1e-9)
+    np.testing.assert_allclose(run.t_export[0].numpy(), 0.0, atol=1e-9)
+    rel = lambda R: R[:, None] @ R[None].transpose(-1, -2)  # noqa: E731
+    np.testing.assert_allclose(rel(run.R_export).numpy(), rel(c.R_cam_from_world).numpy(),
+                               atol=1e-9)
+    np.testing.assert_allclose(res.cameras.cameras.R_cam_from_world.numpy(),
+                               run.R_export.numpy(), atol=1e-6)
+    facts = json.loads((out / "prediction.json").read_text())
+    assert facts["aggregate"] == "consensus" and facts["methods"][0]["selection"] == "consensus"
+    assert "consensus" in json.loads((out / "cameras.json").read_text())["prediction"]["selection"]
+    res_m = predict_folder(folder, tmp_path / "m", checkpoint=ckpt, hypotheses=3, steps=3,
+                           progress=False, aggregate="medoid", write_figures=False)
+    rm = res_m.runs[0]
+    assert rm.selection == "medoid"
+    np.testing.assert_allclose(rm.R_export.numpy(), rm.R[rm.medoid].numpy())
+    np.testing.assert_allclose(rm.R.numpy(), run.R.numpy())  # same seed, same hypotheses
+    with pytest.raises(ValueError, match="--aggregate must be one of"):
+        predict_folder(folder, tmp_path / "x", checkpoint=ckpt, hypotheses=3, progress=False,
+                       aggregate="mean")
+    assert not (tmp_path / "x").exists()

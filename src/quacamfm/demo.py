@@ -89,6 +89,7 @@ def run_demo(
     methods: list[str] | None = None,
     progress: bool = True,
     overwrite: bool = False,
+    aggregate: str = "consensus",
 ) -> dict[str, Any]:
     """Run the demo (see the module docstring); returns the summary dict (also written to
     ``OUT/summary.json`` for the synthetic demo)."""
@@ -97,7 +98,7 @@ def run_demo(
 
     out = Path(out)
     kw = dict(checkpoint=checkpoint, methods=methods, hypotheses=hypotheses, steps=steps,
-              solver=solver, seed=seed, device=device, progress=progress)
+              solver=solver, seed=seed, device=device, progress=progress, aggregate=aggregate)
     if photos is not None:
         res = predict_folder(photos, out, overwrite=overwrite, **kw)
         return {"out": str(out), "photos": str(photos), "viewer": str(out / "viewer.html"),
@@ -130,7 +131,8 @@ def run_demo(
                 keys = rows[0][label][proto].keys()
                 mean[label][proto] = {k: _mean([r[label][proto][k] for r in rows]) for k in keys}
         summary = {"num_sequences": len(rows), "num_frames": int(num_frames), "seed": int(seed),
-                   "hypotheses": int(hypotheses), "steps": int(steps), "solver": solver,
+                   "hypotheses": int(hypotheses), "aggregate": aggregate, "steps": int(steps),
+                   "solver": solver,
                    "checkpoint": str(results[0].runs[0].checkpoint), "sequences": rows,
                    "mean": mean, "time_s": time.perf_counter() - t0}
         atomic_write_json(tmp / "summary.json", summary)

@@ -18,12 +18,15 @@ no half-written export and an earlier ``OUT`` untouched)::
 
 Poses are ``cam_from_world`` in OpenCV axes, quaternions XYZW, in the model's canonical frame
 (camera 0 = identity; the translation scale is the model's, arbitrary). With K > 1 the exported
-hypothesis is the medoid of the K (:func:`quacamfm.baselines.uncertainty.hypothesis_uncertainty`)
-and ``uncertainty_deg`` is each camera's spread around it. Intrinsics are **not predicted**: the
-model only predicts extrinsics; the exported focal length / principal point are the crop
-intrinsics the model was given (from the ground truth when present, else the focal guess
-``focal_guess * max(H, W)`` with the centre as principal point), mapped back to the original
-photo size (to within the rounding of the centre crop).
+cameras are, by default, the consensus of the K (``aggregate="consensus"``: every hypothesis
+aligned onto the medoid and averaged, :func:`quacamfm.baselines.consensus.consensus_pose`) or
+the medoid itself (``aggregate="medoid"``, :func:`quacamfm.baselines.uncertainty.
+hypothesis_uncertainty`); ``uncertainty_deg`` is each camera's spread around the medoid. The
+recorded flow shown is the medoid's, its last state replaced by the exported cameras.
+Intrinsics are **not predicted**: the model only predicts extrinsics; the exported focal
+length / principal point are the crop intrinsics the model was given (from the ground truth
+when present, else the focal guess ``focal_guess * max(H, W)`` with the centre as principal
+point), mapped back to the original photo size (to within the rounding of the centre crop).
 """
 
 from __future__ import annotations
@@ -169,9 +172,12 @@ class MethodRun:
     Attributes:
         label: method name; checkpoint: its file.
         R: ``(K, N, 3, 3)``, t: ``(K, N, 3)`` all hypotheses (canonical frame).
-        medoid: index of the exported hypothesis; spread_deg: ``(N,)`` (zeros when K = 1).
-        R_traj: ``(T, N, 3, 3)``, t_traj: ``(T, N, 3)`` the medoid's recorded flow (T = steps + 1;
-            T = 1 when the model cannot record).
+        medoid: index of the medoid hypothesis; spread_deg: ``(N,)`` (zeros when K = 1).
+        R_export: ``(N, 3, 3)``, t_export: ``(N, 3)`` the exported cameras (the consensus or
+            the medoid, canonical frame: camera 0 = identity); selection: which of the two
+            (``"single"`` when K = 1).
+        R_traj: ``(T, N, 3, 3)``, t_traj: ``(T, N, 3)`` the medoid's recorded flow, its last
+            state the exported cameras (T = steps + 1; T = 1 when the model cannot record).
         time_s: wall time of encode + sampling.
     """
 
@@ -181,6 +187,9 @@ class MethodRun:
     t: torch.Tensor
     medoid: int
     spread_deg: torch.Tensor
+    R_export: torch.Tensor
+    t_export: torch.Tensor
+    selection: str
     R_traj: torch.Tensor
     t_traj: torch.Tensor
     time_s: float
@@ -217,7 +226,20 @@ def _sample(model, feats, k, gen, steps, solver):
         return model.sample(feats, k, gen, steps=steps, solver=solver)
 
 
-def _run_method(label, model, path, item, k, steps, solver, seed, device) -> MethodRun:
+#: how the exported cameras are chosen from K > 1 hypotheses
+AGGREGATES = ("consensus", "medoid")
+
+
+def _in_camera0_frame(R: torch.Tensor, t: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """cam_from_world ``(N, 3, 3)``, ``(N, 3)`` re-expressed with camera 0 as the world frame."""
+    R0, t0 = R[0], t[0]
+    R1 = R @ R0.T
+    return R1, t - (R1 @ t0[:, None])[..., 0]
+
+
+def _run_method(label, model, path, item, k, steps, solver, seed, device,
+                aggregate="consensus") -> MethodRun:
+    from quacamfm.baselines.consensus import consensus_pose
     from quacamfm.baselines.uncertainty import hypothesis_uncertainty
     from quacamfm.geometry.quaternion import quat_to_rotmat
 
@@ -239,16 +261,24 @@ def _run_method(label, model, path, item, k, steps, solver, seed, device) -> Met
 
     R = roma.special_procrustes(R)  # float32 model output -> exact rotations in float64
     medoid, spread = hypothesis_uncertainty(R, t)
+    if k > 1 and aggregate == "consensus":
+        c = consensus_pose(R, t)
+        R_exp, t_exp = _in_camera0_frame(c.R_cam_from_world, c.t_cam_from_world)
+        R_exp = roma.special_procrustes(R_exp)
+    else:
+        R_exp, t_exp = R[medoid], t[medoid]
+    selection = aggregate if k > 1 else "single"
     q_traj = getattr(out, "q_traj", None)
     if q_traj is not None:
         q = q_traj[:, 0, medoid].detach().to("cpu", torch.float64)
         q = q / q.norm(dim=-1, keepdim=True).clamp_min(1e-12)
         R_traj = roma.special_procrustes(quat_to_rotmat(q))
         t_traj = out.tau_traj[:, 0, medoid].detach().to("cpu", torch.float64)
-        R_traj[-1], t_traj[-1] = R[medoid], t[medoid]
+        R_traj[-1], t_traj[-1] = R_exp, t_exp
     else:
-        R_traj, t_traj = R[medoid][None], t[medoid][None]
-    return MethodRun(label, Path(path).resolve(), R, t, medoid, spread, R_traj, t_traj, elapsed,
+        R_traj, t_traj = R_exp[None], t_exp[None]
+    return MethodRun(label, Path(path).resolve(), R, t, medoid, spread, R_exp, t_exp, selection,
+                     R_traj, t_traj, elapsed,
                      {"rotation_path": getattr(model.cfg, "rotation_path", None),
                       "image_size": getattr(model.cfg, "image_size", None),
                       "backbone": getattr(model.cfg, "backbone", None)})
@@ -298,6 +328,7 @@ def predict_folder(
     device: str = "cpu",
     progress: bool = True,
     overwrite: bool = False,
+    aggregate: str = "consensus",
     max_side: int = 1024,
     focal_guess: float = 1.2,
     thumb_px: int = 96,
@@ -313,7 +344,10 @@ def predict_folder(
             ``checkpoint``) or ``NAME=CHECKPOINT``; ``NAME`` is ``quacamfm``, ``quacamfm-lerp``
             or a registered model method. The first is exported; all are shown in the viewer
             and scored.
-        hypotheses: K samples per method (K > 1: medoid exported, per-camera uncertainty).
+        hypotheses: K samples per method (K > 1: per-camera uncertainty, and the exported
+            cameras chosen by ``aggregate``).
+        aggregate: ``"consensus"`` (the K aligned onto their medoid and averaged) or
+            ``"medoid"`` (the medoid hypothesis); used when K > 1.
         steps, solver, seed, device: flow integration and randomness.
         progress: tqdm bar on stderr.
     Raises:
@@ -335,6 +369,8 @@ def predict_folder(
         raise ValueError(f"--steps must be a positive integer, got {steps!r}")
     if solver not in SOLVERS:
         raise ValueError(f"--solver must be one of {SOLVERS}, got {solver!r}")
+    if aggregate not in AGGREGATES:
+        raise ValueError(f"--aggregate must be one of {AGGREGATES}, got {aggregate!r}")
     if str(device).startswith("cuda") and not torch.cuda.is_available():
         raise ValueError(f"--device {device}: CUDA is not available on this machine")
     if str(device) != "cpu" and not str(device).startswith("cuda"):
@@ -369,7 +405,7 @@ def predict_folder(
         bar.set_postfix_str(f"flow {name}")
         item = items[int(model.cfg.image_size)]
         runs.append(_run_method(name, model, path, item, int(hypotheses), int(steps), solver,
-                                seed, device))
+                                seed, device, aggregate))
         bar.update(1)
 
     first = items[int(loaded[0][1].cfg.image_size)]
@@ -383,7 +419,7 @@ def predict_folder(
     main = runs[0]
     k = int(hypotheses)
     unc = main.spread_deg if k > 1 else None
-    named = NamedCameras(names, cameras_from_arrays(main.R[main.medoid], main.t[main.medoid],
+    named = NamedCameras(names, cameras_from_arrays(main.R_export, main.t_export,
                                                     focal, principal, ohw),
                          uncertainty_deg=unc)
     gt_named = None
@@ -394,10 +430,10 @@ def predict_folder(
         gt_named = NamedCameras(names, cameras_from_arrays(
             first["R_cam_from_world"], first["t_cam_from_world"], focal, principal, ohw))
         score = {"gt_source": str(folder.gt_source), "primary": main.label,
-                 "hypotheses": k, "selection": "medoid" if k > 1 else "single",
+                 "hypotheses": k, "selection": main.selection,
                  "methods": {}}
         for r in runs:
-            pn = NamedCameras(names, cameras_from_arrays(r.R[r.medoid], r.t[r.medoid], focal,
+            pn = NamedCameras(names, cameras_from_arrays(r.R_export, r.t_export, focal,
                                                          principal, ohw))
             score["methods"][r.label] = score_named(pn, gt_named, protocol="both",
                                                     category="photos")
@@ -409,7 +445,9 @@ def predict_folder(
         _finalize_cameras_json(tmp / "cameras.json", {
             "prediction": {
                 "method": main.label, "checkpoint": str(main.checkpoint), "hypotheses": k,
-                "selection": "medoid of K hypotheses" if k > 1 else "single sample",
+                "selection": {"consensus": "consensus of K hypotheses (aligned onto their "
+                              "medoid and averaged)", "medoid": "medoid of K hypotheses",
+                              "single": "single sample"}[main.selection],
                 "world_frame": f"camera 0 ({names[0]}) = identity; translation scale is the "
                                "model's (arbitrary, not metric)",
                 "intrinsics": "not predicted: the model predicts extrinsics only. focal_px and "
@@ -451,8 +489,8 @@ def predict_folder(
             from quacamfm.viz.figures import plot_frustums, plot_trajectory
 
             (tmp / "figures").mkdir()
-            plot_frustums(tmp / "figures" / "frustums.png", main.R[main.medoid],
-                          main.t[main.medoid], focal, principal, ohw, gt=gt_pose,
+            plot_frustums(tmp / "figures" / "frustums.png", main.R_export,
+                          main.t_export, focal, principal, ohw, gt=gt_pose,
                           title=f"{main.label}: {label}", names=names)
             files.append("figures/frustums.png")
             for r in runs:
@@ -467,10 +505,12 @@ def predict_folder(
         total = time.perf_counter() - t_start
         atomic_write_json(tmp / "prediction.json", {
             "photos": str(folder.folder), "num_photos": n, "names": names,
-            "hypotheses": k, "steps": int(steps), "solver": solver, "seed": int(seed),
+            "hypotheses": k, "aggregate": aggregate, "steps": int(steps), "solver": solver,
+            "seed": int(seed),
             "device": str(device), "focal_guessed": bool(first["focal_guessed"]),
             "methods": [{"label": r.label, "checkpoint": str(r.checkpoint), "medoid": r.medoid,
-                         "time_s": r.time_s, "config": r.config} for r in runs],
+                         "selection": r.selection, "time_s": r.time_s, "config": r.config}
+                        for r in runs],
             "time_total_s": total, "files": files,
         })
         files.append("prediction.json")

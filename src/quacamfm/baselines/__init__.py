@@ -5,6 +5,7 @@
 * :mod:`.colmap` -- ``"colmap"``: incremental SfM through pycolmap (optional extra);
 * :mod:`.guidance` -- ``"quacamfm-guided"``: QuacamFM with epipolar (Sampson) guidance;
 * :mod:`.uncertainty` -- ``"medoid"``: medoid of K hypotheses and per-camera spread;
+* :mod:`.consensus` -- ``"consensus"``: mean of K hypotheses aligned onto their medoid;
 * :class:`QuacamfmLerpModel` -- ``"quacamfm-lerp"``: QuacamFM with ``rotation_path="lerp"``.
 
 Model classes are registered in :data:`quacamfm.models.methods.METHODS`, predictors in
@@ -82,6 +83,7 @@ BASELINE_PREDICTORS: dict[str, Callable[..., Any]] = {
     "colmap": _lazy("colmap", "ColmapPredictor"),
     "quacamfm-guided": _lazy("guidance", "GuidedQuacamfmPredictor"),
     "medoid": _lazy("uncertainty", "MedoidPredictor"),
+    "consensus": _lazy("consensus", "ConsensusPredictor"),
 }
 
 

@@ -41,7 +41,7 @@ def run(args: argparse.Namespace) -> int:
         args.out, checkpoint=args.checkpoint, photos=args.photos, num_sequences=args.sequences,
         num_frames=args.frames, seed=args.seed, hypotheses=args.hypotheses, steps=args.steps,
         solver=args.solver, device=args.device, methods=args.method,
-        progress=not args.no_progress, overwrite=args.overwrite,
+        progress=not args.no_progress, overwrite=args.overwrite, aggregate=args.aggregate,
     )
     if args.photos is not None:
         print_result(summary["results"][0])

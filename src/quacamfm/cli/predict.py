@@ -18,8 +18,11 @@ def add_common_options(p: argparse.ArgumentParser) -> None:
                    help="training run directory or checkpoint file (default: the embedded "
                    "checkpoint in quacamfm/assets)")
     p.add_argument("--hypotheses", "-K", type=int, default=1, metavar="K",
-                   help="pose hypotheses per method; K > 1 exports the medoid and a per-camera "
-                   "uncertainty (default 1)")
+                   help="pose hypotheses per method; K > 1 adds a per-camera uncertainty and "
+                   "exports their consensus (see --aggregate) (default 1)")
+    p.add_argument("--aggregate", choices=["consensus", "medoid"], default="consensus",
+                   help="with K > 1: export the consensus (the K aligned onto their medoid and "
+                   "averaged; default) or the medoid hypothesis")
     p.add_argument("--steps", type=int, default=30, help="flow integration steps (default 30)")
     p.add_argument("--solver", choices=["euler", "heun", "midpoint"], default="euler",
                    help="ODE solver (default euler, the paper's)")
@@ -68,6 +71,7 @@ def run(args: argparse.Namespace) -> int:
         args.photos, args.out, checkpoint=args.checkpoint, methods=args.method,
         hypotheses=args.hypotheses, steps=args.steps, solver=args.solver, seed=args.seed,
         device=args.device, progress=not args.no_progress, overwrite=args.overwrite,
+        aggregate=args.aggregate,
     )
     print_result(res)
     return 0
