@@ -94,3 +94,22 @@ def test_per_camera_error_and_medoid_prediction_reorders():
     assert torch.equal(out.R_cam_from_world[1], Rk[0])  # others keep their order
     assert torch.equal(out.R_cam_from_world[2], Rk[2])
     assert int(torch.argmax(spread)) == 2
+
+
+def test_medoid_predictor_wraps_another_method():
+    from quacamfm.evaluation.predictors import build_predictor
+
+    R = _rots(21, 4)
+    t = torch.randn(4, 3, generator=torch.Generator().manual_seed(0), dtype=torch.float64)
+    item = {"R_cam_from_world": R.float(), "t_cam_from_world": t.float()}
+    pred = build_predictor("medoid:random")
+    assert pred.config["method"] == "medoid" and pred.config["inner"]["spec"] == "random"
+    g = torch.Generator().manual_seed(3)
+    out = pred.predict(item, 5, g)
+    raw = build_predictor("random").predict(item, 5, torch.Generator().manual_seed(3))
+    m = out.extra["medoid_index"]
+    assert out.num_hypotheses == 5
+    assert torch.equal(out.R_cam_from_world[0], raw.R_cam_from_world[m])  # medoid first
+    assert m == hypothesis_uncertainty(raw.R_cam_from_world, None)[0]
+    with pytest.raises(ValueError, match="medoid:NAME"):
+        build_predictor("medoid")

@@ -173,40 +173,23 @@ def consensus_prediction(pred: Any, trim: float | None = DEFAULT_TRIM) -> Any:
     return Prediction(R, t, v, extra)
 
 
-def _make_consensus_predictor():
-    from quacamfm.evaluation.predictors import Predictor, build_predictor
+try:  # the evaluation package is optional for the pure functions above
+    from quacamfm.evaluation.predictors import WrappingPredictor
 
-    class _ConsensusPredictor(Predictor):
-        """Wraps another predictor: asks it for K hypotheses and returns their consensus first,
-        so the harness' ``"first"`` selection is the consensus of K."""
+    class ConsensusPredictor(WrappingPredictor):
+        """Wraps another predictor: asks it for K hypotheses and returns their consensus first
+        (:func:`consensus_prediction`, the default inlier rule), so the harness' ``"first"``
+        selection is the consensus of K."""
 
-        def __init__(self, inner: Predictor, trim: float | None = DEFAULT_TRIM) -> None:
-            super().__init__(inner.device)
-            self.inner = inner
+        method = "consensus"
+
+        def __init__(self, inner, trim: float | None = DEFAULT_TRIM) -> None:
+            super().__init__(inner)
             self.trim = trim
-            self.name = f"consensus({inner.name})"
-            self.needs_images = inner.needs_images
-            self.image_size = inner.image_size
-            self.config = {"method": "consensus", "trim": trim, "inner": dict(inner.config)}
+            self.config = self.config | {"trim": trim}
 
-        @classmethod
-        def from_spec(cls, arg: str | None, **options: Any) -> _ConsensusPredictor:
-            if not arg:
-                raise ValueError("method 'consensus' wraps another method: use "
-                                 "consensus:NAME[:ARG], e.g. consensus:quacamfm:RUN_DIR")
-            return cls(build_predictor(arg, **options))
-
-        def predict(self, item, num_hypotheses, generator):
-            pred = self.inner.predict(item, num_hypotheses, generator)
+        def transform(self, pred):
             return consensus_prediction(pred, self.trim)
 
-        def floor_parts(self, item, num_hypotheses, generator):
-            return self.inner.floor_parts(item, num_hypotheses, generator)
-
-    return _ConsensusPredictor
-
-
-try:  # the evaluation package is optional for the pure functions above
-    ConsensusPredictor = _make_consensus_predictor()
 except ImportError:  # pragma: no cover
     ConsensusPredictor = None

@@ -149,40 +149,18 @@ def medoid_prediction(pred: Any) -> tuple[Any, torch.Tensor]:
     return out, spread
 
 
-def _make_medoid_predictor():
-    from quacamfm.evaluation.predictors import Predictor, build_predictor
+try:  # the evaluation package is optional for the pure functions above
+    from quacamfm.evaluation.predictors import WrappingPredictor
 
-    class _MedoidPredictor(Predictor):
+    class MedoidPredictor(WrappingPredictor):
         """Wraps another predictor: asks it for K hypotheses and returns them with the medoid
         first, so the harness' ``"first"`` selection is the medoid of K."""
 
-        def __init__(self, inner: Predictor) -> None:
-            super().__init__(inner.device)
-            self.inner = inner
-            self.name = f"medoid({inner.name})"
-            self.needs_images = inner.needs_images
-            self.image_size = inner.image_size
-            self.config = {"method": "medoid", "inner": dict(inner.config)}
+        method = "medoid"
 
-        @classmethod
-        def from_spec(cls, arg: str | None, **options: Any) -> _MedoidPredictor:
-            if not arg:
-                raise ValueError("method 'medoid' wraps another method: use medoid:NAME[:ARG], "
-                                 "e.g. medoid:quacamfm:RUN_DIR")
-            return cls(build_predictor(arg, **options))
-
-        def predict(self, item, num_hypotheses, generator):
-            pred = self.inner.predict(item, num_hypotheses, generator)
+        def transform(self, pred):
             return medoid_prediction(pred)[0]
 
-        def floor_parts(self, item, num_hypotheses, generator):
-            return self.inner.floor_parts(item, num_hypotheses, generator)
-
-    return _MedoidPredictor
-
-
-try:  # the evaluation package is optional for the pure functions above
-    MedoidPredictor = _make_medoid_predictor()
 except ImportError:  # pragma: no cover
     MedoidPredictor = None
 

@@ -50,6 +50,7 @@ __all__ = [
     "QuacamfmPredictor",
     "OraclePredictor",
     "RandomPredictor",
+    "WrappingPredictor",
 ]
 
 
@@ -346,6 +347,42 @@ PREDICTORS: dict[str, Callable[..., Predictor]] = {
     "oracle": OraclePredictor.from_spec,
     "random": RandomPredictor.from_spec,
 }
+
+
+class WrappingPredictor(Predictor):
+    """Asks an inner predictor for K hypotheses and transforms them (re-orders or aggregates),
+    e.g. ``medoid:quacamfm:RUN_DIR``. Subclasses set :attr:`method` (the registry name) and
+    implement :meth:`transform`; timings and :meth:`floor_parts` are the inner method's."""
+
+    method = "wrap"
+
+    def __init__(self, inner: Predictor) -> None:
+        super().__init__(inner.device)
+        self.inner = inner
+        self.name = f"{self.method}({inner.name})"
+        self.needs_images = inner.needs_images
+        self.image_size = inner.image_size
+        self.config = {"method": self.method, "inner": dict(inner.config)}
+
+    @classmethod
+    def from_spec(cls, arg: str | None, **options: Any) -> WrappingPredictor:
+        if not arg:
+            raise ValueError(f"method {cls.method!r} wraps another method: use "
+                             f"{cls.method}:NAME[:ARG], e.g. {cls.method}:quacamfm:RUN_DIR")
+        return cls(build_predictor(arg, **options))
+
+    def transform(self, pred: Prediction) -> Prediction:
+        raise NotImplementedError
+
+    def predict(
+        self, item: dict[str, Any], num_hypotheses: int, generator: torch.Generator
+    ) -> Prediction:
+        return self.transform(self.inner.predict(item, num_hypotheses, generator))
+
+    def floor_parts(
+        self, item: dict[str, Any], num_hypotheses: int, generator: torch.Generator
+    ) -> dict[str, Any] | None:
+        return self.inner.floor_parts(item, num_hypotheses, generator)
 
 
 def register_predictor(name: str) -> Callable:
