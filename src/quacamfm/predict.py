@@ -230,17 +230,11 @@ def _sample(model, feats, k, gen, steps, solver):
 AGGREGATES = ("consensus", "medoid")
 
 
-def _in_camera0_frame(R: torch.Tensor, t: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """cam_from_world ``(N, 3, 3)``, ``(N, 3)`` re-expressed with camera 0 as the world frame."""
-    R0, t0 = R[0], t[0]
-    R1 = R @ R0.T
-    return R1, t - (R1 @ t0[:, None])[..., 0]
-
-
 def _run_method(label, model, path, item, k, steps, solver, seed, device,
                 aggregate="consensus") -> MethodRun:
     from quacamfm.baselines.consensus import consensus_pose
     from quacamfm.baselines.uncertainty import hypothesis_uncertainty
+    from quacamfm.geometry.canonical import to_reference_frame
     from quacamfm.geometry.quaternion import quat_to_rotmat
 
     dev = torch.device(device)
@@ -263,7 +257,7 @@ def _run_method(label, model, path, item, k, steps, solver, seed, device,
     medoid, spread = hypothesis_uncertainty(R, t)
     if k > 1 and aggregate == "consensus":
         c = consensus_pose(R, t)
-        R_exp, t_exp = _in_camera0_frame(c.R_cam_from_world, c.t_cam_from_world)
+        R_exp, t_exp = to_reference_frame(c.R_cam_from_world, c.t_cam_from_world, ref=0)
         R_exp = roma.special_procrustes(R_exp)
     else:
         R_exp, t_exp = R[medoid], t[medoid]

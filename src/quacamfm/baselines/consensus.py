@@ -39,7 +39,8 @@ from typing import Any
 import roma
 import torch
 
-from quacamfm.baselines.uncertainty import hypothesis_distances
+from quacamfm.baselines.uncertainty import hypothesis_distances, medoid_index
+from quacamfm.geometry.cameras import camera_centres
 
 __all__ = ["Consensus", "consensus_pose", "consensus_prediction", "ConsensusPredictor"]
 
@@ -105,7 +106,7 @@ def consensus_pose(
     R = torch.where(valid[..., None, None], R, eye)
     t = torch.where(valid[..., None], t, 0.0)
     D = hypothesis_distances(R)  # (K, K) degrees
-    m = int(torch.argmin(D.sum(1))) if K > 1 else 0
+    m = medoid_index(D)
     used = valid.any(-1).clone()
     used[m] = True
     if trim is not None and K > 2:
@@ -114,7 +115,7 @@ def consensus_pose(
         used &= d <= trim * d[others].median()
         used[m] = True
 
-    C = -(R.transpose(-1, -2) @ t[..., None])[..., 0]
+    C = camera_centres(R, t)
     R_sum = torch.zeros(N, 3, 3, dtype=R.dtype)
     C_sum = torch.zeros(N, 3, dtype=R.dtype)
     count = torch.zeros(N, dtype=R.dtype)

@@ -39,6 +39,7 @@ import torch
 __all__ = [
     "relative_rotations",
     "hypothesis_distances",
+    "medoid_index",
     "hypothesis_uncertainty",
     "per_camera_rotation_error",
     "medoid_prediction",
@@ -91,6 +92,12 @@ def hypothesis_distances(R: torch.Tensor) -> torch.Tensor:
     return ang[:, :, iu[0], iu[1]].mean(-1)
 
 
+def medoid_index(D: torch.Tensor) -> int:
+    """Medoid of a ``(K, K)`` distance matrix: the row with the lowest sum (ties: the lowest
+    index, as ``argmin`` returns the first minimum)."""
+    return int(torch.argmin(D.sum(1)))
+
+
 def hypothesis_uncertainty(
     R: torch.Tensor, t: torch.Tensor | None = None
 ) -> tuple[int, torch.Tensor]:
@@ -109,7 +116,7 @@ def hypothesis_uncertainty(
     if K == 1 or N == 1:
         return 0, torch.zeros(N, dtype=torch.float64)
     D = hypothesis_distances(R)
-    medoid = int(torch.argmin(D.sum(1)))  # argmin returns the first minimum on ties
+    medoid = medoid_index(D)
     rel = relative_rotations(R)
     ang = _rel_angle(rel, rel[medoid][None].expand_as(rel))  # (K, N, N), diagonal 0
     others = [k for k in range(K) if k != medoid]
