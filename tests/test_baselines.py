@@ -13,7 +13,7 @@ from quacamfm.baselines.posereg import PoseRegModel, rot6d_to_rotmat
 from quacamfm.evaluation.predictors import PREDICTORS, build_predictor
 from quacamfm.evaluation.runner import build_dataset, run_eval
 from quacamfm.geometry.quaternion import quat_to_rotmat
-from quacamfm.models.config import ModelConfig
+from quacamfm.configs.model import ModelConfig
 from quacamfm.models.methods import METHODS, build_model
 from quacamfm.training import Trainer, apply_overrides, get_preset, load_checkpoint
 

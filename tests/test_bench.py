@@ -27,7 +27,7 @@ def _one_thread():
 @pytest.fixture(scope="module")
 def tiny_predictor():
     """An untrained tiny PoseFlowModel (timing structure only)."""
-    from quacamfm.models.config import ModelConfig
+    from quacamfm.configs.model import ModelConfig
     from quacamfm.models.pose_flow import PoseFlowModel
 
     cfg = ModelConfig(backbone="tiny_cnn", backbone_weights="random", feature_grid=1,

@@ -8,7 +8,7 @@ import torch
 from scipy.spatial.transform import Rotation
 
 from quacamfm.geometry.quaternion import rotmat_to_quat
-from quacamfm.models.config import ModelConfig, field_help
+from quacamfm.configs.model import ModelConfig, field_help
 from quacamfm.models.methods import METHODS, build_model, register_method
 from quacamfm.models.pose_flow import PoseFlowModel, SampleOutput, recanonicalize
 from quacamfm.models.velocity import FrameTokenTransformer

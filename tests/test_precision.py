@@ -13,7 +13,7 @@ import pytest
 import torch
 from scipy.spatial.transform import Rotation
 
-from quacamfm.models.config import ModelConfig
+from quacamfm.configs.model import ModelConfig
 from quacamfm.models.methods import build_model
 from quacamfm.models.pose_flow import geometry_precision, recanonicalize
 from quacamfm.training import Trainer, apply_overrides, get_preset

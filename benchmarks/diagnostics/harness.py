@@ -4,7 +4,7 @@ os.makedirs(W, exist_ok=True)
 DATA = os.environ.get("QUACAMFM_DATA", "data/synth_default")
 import argparse, json, math, time, copy, torch
 from collections import defaultdict
-from quacamfm.models.config import ModelConfig
+from quacamfm.configs.model import ModelConfig
 from quacamfm.models.pose_flow import PoseFlowModel
 from quacamfm.geometry.canonical import canonicalize
 from quacamfm.evaluation.metrics import pairwise_errors, accuracy, auc

@@ -17,7 +17,7 @@ __all__ = ["add_parser", "run"]
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
-    from quacamfm.training.config import config_help
+    from quacamfm.configs.train import config_help
     from quacamfm.training.presets import PRESETS
 
     keys = config_help()
@@ -56,7 +56,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 def resolve_config(args: argparse.Namespace):
     """The TrainConfig of the command line (preset or saved config, then the overrides)."""
     from quacamfm.training.checkpoint import CONFIG_NAME
-    from quacamfm.training.config import apply_overrides, load_config
+    from quacamfm.configs.train import apply_overrides, load_config
     from quacamfm.training.presets import get_preset
 
     out = Path(args.out)

@@ -29,9 +29,10 @@ from typing import Any
 
 import torch
 
+from quacamfm.inference.predictor import Predictor, sync_device
+from quacamfm.methods import build_predictor
 from quacamfm.utils import atomic_write_json, atomic_write_text
 
-from .predictors import Predictor, _sync, build_predictor
 from .runner import parse_frames
 
 __all__ = ["bench_item", "peak_memory_mib", "run_bench", "bench_table", "bench_paper_table",
@@ -80,10 +81,10 @@ def _bench_one(pred: Predictor, n: int, k: int, repeats: int, seed: int) -> dict
     walls, parts = [], {"backbone": [], "flow": [], "total": []}
     for r in range(repeats):
         gen = torch.Generator().manual_seed(int(seed) + 1 + r)
-        _sync(dev)
+        sync_device(dev)
         t0 = time.perf_counter()
         out = pred.predict(item, k, gen)
-        _sync(dev)
+        sync_device(dev)
         walls.append(time.perf_counter() - t0)
         for p in parts:
             parts[p].append(out.extra.get(f"time_{p}_s"))

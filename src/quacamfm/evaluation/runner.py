@@ -37,8 +37,10 @@ from typing import Any
 import numpy as np
 import torch
 
+from quacamfm.inference.predictor import Prediction, Predictor
+from quacamfm.methods import build_predictor
+
 from . import metrics
-from .predictors import Prediction, Predictor, build_predictor
 from .protocols import aggregate, evaluate_sample, get_protocol
 
 __all__ = [

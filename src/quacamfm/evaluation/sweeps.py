@@ -14,7 +14,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from .predictors import Predictor, build_predictor
+from quacamfm.inference.predictor import Predictor
+from quacamfm.methods import build_predictor
 
 __all__ = ["SWEEP_KEYS", "parse_sweep", "expand_sweep", "run_sweep"]
 

@@ -11,10 +11,17 @@ from .paths import (
     TranslationLerpPath,
     build_rotation_path,
 )
+from .manifolds import MANIFOLDS, NORMALIZED, SPHERE, RotationManifold, get_manifold
 from .priors import PosePrior
-from .solvers import SolverResult, integrate
+from .solvers import SolverMethod, SolverResult, integrate
 
 __all__ = [
+    "MANIFOLDS",
+    "NORMALIZED",
+    "SPHERE",
+    "RotationManifold",
+    "get_manifold",
+    "SolverMethod",
     "PosePrior",
     "PathSample",
     "RotationPath",

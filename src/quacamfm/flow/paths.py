@@ -20,6 +20,7 @@ from typing import ClassVar
 import torch
 
 from ..geometry.quaternion import check_unit_quat, quat_exp, quat_inv, quat_log, quat_mul
+from .manifolds import NORMALIZED, SPHERE, RotationManifold
 
 __all__ = [
     "PathSample",
@@ -51,13 +52,16 @@ def _t_like(t: torch.Tensor | float, x: torch.Tensor) -> torch.Tensor:
 
 
 class RotationPath:
-    """Interface of rotation paths. ``velocity_dim`` is the size of the network's rotation output;
-    ``manifold`` names the solver step (``"sphere"``: ``q (x) Exp(v dt)``, ``"normalized"``:
-    ``normalize(q + v dt)``)."""
+    """Interface of rotation paths. ``manifold`` is the space the state moves in
+    (:class:`~quacamfm.flow.manifolds.RotationManifold`: the solver step and the endpoint);
+    ``velocity_dim`` (the size of the network's rotation output) is the manifold's."""
 
-    velocity_dim: ClassVar[int]
-    manifold: ClassVar[str]
+    manifold: ClassVar[RotationManifold]
     name: ClassVar[str]
+
+    @property
+    def velocity_dim(self) -> int:
+        return self.manifold.velocity_dim
 
     def sample(self, q0: torch.Tensor, q1: torch.Tensor, t: torch.Tensor | float) -> PathSample:
         raise NotImplementedError
@@ -66,8 +70,7 @@ class RotationPath:
 class SlerpPath(RotationPath):
     """QuacamFM's geodesic path on the unit-quaternion sphere (XYZW)."""
 
-    velocity_dim = 3
-    manifold = "sphere"
+    manifold = SPHERE
     name = "slerp"
 
     @staticmethod
@@ -93,8 +96,7 @@ class LerpQuatPath(RotationPath):
     must see the signed quaternion.
     """
 
-    velocity_dim = 4
-    manifold = "normalized"
+    manifold = NORMALIZED
     name = "lerp"
 
     def sample(self, q0: torch.Tensor, q1: torch.Tensor, t: torch.Tensor | float) -> PathSample:

@@ -2,9 +2,11 @@
 
 Rotation states are unit quaternions (XYZW) moved by one of two steps:
 
-* ``"sphere"`` (QuacamFM, the paper's QDE step): ``q <- q (x) Exp(omega dt)`` with ``omega`` a
-  body-frame angular velocity (rotation vector per unit time). Stays on the unit sphere exactly.
-* ``"normalized"`` (QuacamFM-lerp): ``q <- normalize(q + qdot dt)`` on the plain 4-vector.
+* :data:`~quacamfm.flow.manifolds.SPHERE` (QuacamFM, the paper's QDE step):
+  ``q <- q (x) Exp(omega dt)`` with ``omega`` a body-frame angular velocity (rotation vector per
+  unit time). Stays on the unit sphere exactly.
+* :data:`~quacamfm.flow.manifolds.NORMALIZED` (QuacamFM-lerp): ``q <- normalize(q + qdot dt)``
+  on the plain 4-vector.
 
 Translations use the additive step ``tau <- tau + taudot dt``.
 
@@ -21,7 +23,7 @@ from enum import Enum
 
 import torch
 
-from ..geometry.quaternion import quat_exp, quat_mul
+from .manifolds import SPHERE, RotationManifold, get_manifold
 
 __all__ = ["SolverMethod", "SolverResult", "integrate", "rotation_step"]
 
@@ -53,22 +55,12 @@ class SolverResult:
     times: torch.Tensor
 
 
-def rotation_step(q: torch.Tensor, v: torch.Tensor, dt: float, manifold: str) -> torch.Tensor:
-    """Advance XYZW quaternions ``q (..., 4)`` by velocity ``v`` over ``dt``.
-
-    ``manifold="sphere"``: ``v (..., 3)`` angular velocity, ``q (x) Exp(v dt)``.
-    ``manifold="normalized"``: ``v (..., 4)``, ``normalize(q + v dt)``.
-    """
-    if manifold == "sphere":
-        if v.shape[-1] != 3:
-            raise ValueError(f"sphere step needs a (..., 3) angular velocity, got {tuple(v.shape)}")
-        return quat_mul(q, quat_exp(v * dt))
-    if manifold == "normalized":
-        if v.shape[-1] != 4:
-            raise ValueError(f"normalized step needs a (..., 4) velocity, got {tuple(v.shape)}")
-        q = q + v * dt
-        return q / q.norm(dim=-1, keepdim=True).clamp_min(1e-12)
-    raise ValueError(f"unknown rotation manifold '{manifold}' (use 'sphere' or 'normalized')")
+def rotation_step(q: torch.Tensor, v: torch.Tensor, dt: float,
+                  manifold: RotationManifold | str) -> torch.Tensor:
+    """Advance XYZW quaternions ``q (..., 4)`` by velocity ``v`` over ``dt`` on ``manifold``
+    (:data:`~quacamfm.flow.manifolds.SPHERE`: ``v (..., 3)``, ``q (x) Exp(v dt)``;
+    :data:`~quacamfm.flow.manifolds.NORMALIZED`: ``v (..., 4)``, ``normalize(q + v dt)``)."""
+    return get_manifold(manifold).step(q, v, dt)
 
 
 def integrate(
@@ -77,7 +69,7 @@ def integrate(
     tau0: torch.Tensor,
     steps: int = 30,
     method: SolverMethod | str = SolverMethod.EULER,
-    manifold: str = "sphere",
+    manifold: RotationManifold | str = SPHERE,
     record: bool = False,
     t0: float = 0.0,
     t1: float = 1.0,
@@ -94,6 +86,7 @@ def integrate(
     if steps < 1:
         raise ValueError(f"steps must be >= 1, got {steps}")
     method = SolverMethod(method)
+    manifold = get_manifold(manifold)
     if q0.shape[:-1] != tau0.shape[:-1]:
         raise ValueError(f"q0 {tuple(q0.shape)} and tau0 {tuple(tau0.shape)} batch shapes differ")
     times = torch.linspace(t0, t1, steps + 1, dtype=torch.float64)
@@ -103,16 +96,16 @@ def integrate(
         t, dt = float(times[k]), float(times[k + 1] - times[k])
         v_r, v_t = velocity_fn(q, tau, t)
         if method is SolverMethod.EULER:
-            q, tau = rotation_step(q, v_r, dt, manifold), tau + v_t * dt
+            q, tau = manifold.step(q, v_r, dt), tau + v_t * dt
         elif method is SolverMethod.HEUN:
-            q_p, tau_p = rotation_step(q, v_r, dt, manifold), tau + v_t * dt
+            q_p, tau_p = manifold.step(q, v_r, dt), tau + v_t * dt
             v_r2, v_t2 = velocity_fn(q_p, tau_p, t + dt)
-            q = rotation_step(q, 0.5 * (v_r + v_r2), dt, manifold)
+            q = manifold.step(q, 0.5 * (v_r + v_r2), dt)
             tau = tau + 0.5 * (v_t + v_t2) * dt
         else:  # midpoint
-            q_m, tau_m = rotation_step(q, v_r, dt / 2, manifold), tau + v_t * dt / 2
+            q_m, tau_m = manifold.step(q, v_r, dt / 2), tau + v_t * dt / 2
             v_r2, v_t2 = velocity_fn(q_m, tau_m, t + dt / 2)
-            q, tau = rotation_step(q, v_r2, dt, manifold), tau + v_t2 * dt
+            q, tau = manifold.step(q, v_r2, dt), tau + v_t2 * dt
         if record:
             q_traj.append(q)
             tau_traj.append(tau)

@@ -35,69 +35,23 @@ median-normalised targets); no rescaling is applied.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Callable
 
 import torch
 import torch.nn.functional as F
-from torch import nn
 
-from ..flow import PosePrior, TranslationLerpPath, build_rotation_path, integrate
-from ..geometry.quaternion import (
-    check_rotmat,
-    quat_exp,
-    quat_inv,
-    quat_mul,
-    quat_to_rotmat,
-    rotmat_to_quat,
-)
-from .config import ModelConfig
+from quacamfm.configs.model import ModelConfig
+from quacamfm.flow import SPHERE, PosePrior, TranslationLerpPath, build_rotation_path, integrate
+from quacamfm.flow.solvers import VelocityFn
+from quacamfm.geometry.quaternion import check_rotmat, quat_to_rotmat, rotmat_to_quat
+
+from .base import PoseModel, SampleOutput, geometry_precision, recanonicalize
 from .velocity import FrameTokenTransformer, full_precision_dtype
 
-__all__ = ["PoseFlowModel", "SampleOutput", "recanonicalize", "geometry_precision"]
+__all__ = ["PoseFlowModel"]
 
 
-@dataclass
-class SampleOutput:
-    """Sampled poses in the canonical frame (frame 0 = identity). Quaternions XYZW.
-
-    Attributes:
-        q: ``(B, K, N, 4)`` unit quaternions.
-        tau: ``(B, K, N, 3)`` translations (= ``t_cam_from_world``).
-        R_cam_from_world: ``(B, K, N, 3, 3)``.
-        t_cam_from_world: ``(B, K, N, 3)``.
-        q_traj: ``(steps + 1, B, K, N, 4)`` re-canonicalised states of the whole flow, or None.
-        tau_traj: ``(steps + 1, B, K, N, 3)`` or None.
-    """
-
-    q: torch.Tensor
-    tau: torch.Tensor
-    R_cam_from_world: torch.Tensor
-    t_cam_from_world: torch.Tensor
-    q_traj: torch.Tensor | None = None
-    tau_traj: torch.Tensor | None = None
-
-
-def recanonicalize(q: torch.Tensor, tau: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """Make frame 0 the identity: ``q (..., N, 4)`` XYZW, ``tau (..., N, 3)`` cam_from_world ->
-    ``q_i (x) q_0^-1`` and ``tau_i - R(q_i') tau_0`` (relative poses unchanged). Runs at the
-    inputs' precision even inside an autocast region."""
-    with geometry_precision(q.device):
-        q_new = quat_mul(q, quat_inv(q[..., :1, :]))
-        q_new = q_new / q_new.norm(dim=-1, keepdim=True)
-        tau_new = tau - (quat_to_rotmat(q_new) @ tau[..., :1, :, None])[..., 0]
-    return q_new, tau_new
-
-
-def geometry_precision(device: torch.device | str):
-    """Context in which autocast is off: the geometry around the network (targets, paths,
-    endpoint reconstruction, losses, re-canonicalisation) runs in float32 (or float64) while a
-    surrounding ``torch.autocast`` lowers only the network's matrix products. In bf16 a product
-    ``R^T R`` is off by ~1e-2, enough to fail the rotation check and to blur a 15-degree
-    threshold."""
-    return torch.autocast(device_type=torch.device(device).type, enabled=False)
-
-
-class PoseFlowModel(nn.Module):
+class PoseFlowModel(PoseModel):
     """QuacamFM / QuacamFM-lerp velocity model (see the module docstring).
 
     Args:
@@ -112,13 +66,11 @@ class PoseFlowModel(nn.Module):
     def __init__(
         self, cfg: ModelConfig, build_backbone: bool = True, feat_dim: int | None = None
     ) -> None:
-        super().__init__()
-        self.cfg = cfg
+        super().__init__(cfg, build_backbone, feat_dim)
         self.path = build_rotation_path(cfg.rotation_path)
         self.trans_path = TranslationLerpPath()
         self.prior = PosePrior(cfg.prior_rot_std, cfg.prior_trans_std)
-        self._init_backbone(build_backbone, feat_dim)
-        self.pose_dim = 12 if self.path.manifold == "sphere" else 16
+        self.pose_dim = 12 if self.path.manifold is SPHERE else 16
         self.net = FrameTokenTransformer(
             self.feat_dim,
             self.pose_dim,
@@ -127,56 +79,6 @@ class PoseFlowModel(nn.Module):
             use_time=True,
         )
 
-    def _init_backbone(self, build_backbone: bool, feat_dim: int | None) -> None:
-        """Set ``self.backbone`` (or ``None``) and ``self.feat_dim`` (see the class docstring)."""
-        self.backbone: nn.Module | None = None
-        if build_backbone:
-            self.backbone = self._make_backbone(self.cfg.backbone_weights)
-            bb_dim = int(self.backbone.feat_dim)
-            if feat_dim is not None and int(feat_dim) != bb_dim:
-                raise ValueError(
-                    f"feat_dim={feat_dim} does not match backbone '{self.cfg.backbone}' ({bb_dim})"
-                )
-            feat_dim = bb_dim
-        elif feat_dim is None:
-            feat_dim = int(self._make_backbone("random").feat_dim)
-        self.feat_dim = int(feat_dim)
-
-    def _make_backbone(self, weights: str | None) -> nn.Module:
-        from .backbones import build_backbone
-
-        cfg = self.cfg
-        return build_backbone(
-            cfg.backbone, weights=weights, frozen=cfg.backbone_frozen, **cfg.backbone_kwargs()
-        )
-
-    # ------------------------------------------------------------------ features
-
-    def encode(self, images: torch.Tensor) -> torch.Tensor:
-        """``images (B, N, 3, S, S)`` float RGB in [0, 1] -> ``feats (B, N, D_feat)``."""
-        if self.backbone is None:
-            raise RuntimeError(
-                "PoseFlowModel was built with build_backbone=False; pass cached 'features'"
-            )
-        if images.ndim != 5 or images.shape[2] != 3:
-            raise ValueError(f"images must have shape (B, N, 3, S, S), got {tuple(images.shape)}")
-        B, N = images.shape[:2]
-        feats = self.backbone(images.flatten(0, 1))
-        return feats.reshape(B, N, -1)
-
-    def _features(self, batch: dict) -> torch.Tensor:
-        if "features" in batch and batch["features"] is not None:
-            feats = batch["features"]
-        elif "images" in batch:
-            feats = self.encode(batch["images"])
-        else:
-            raise ValueError("batch needs 'features' (B, N, D_feat) or 'images' (B, N, 3, S, S)")
-        if feats.ndim != 3 or feats.shape[-1] != self.feat_dim:
-            raise ValueError(
-                f"batch features must have shape (B, N, {self.feat_dim}), got {tuple(feats.shape)}"
-            )
-        return feats
-
     # ------------------------------------------------------------------ velocity
 
     def pose_input(self, q_t: torch.Tensor, tau_t: torch.Tensor) -> torch.Tensor:
@@ -184,7 +86,7 @@ class PoseFlowModel(nn.Module):
         lerp ``[q_t/|q_t|, vec(R), tau_t]`` (P = 16)."""
         qn = q_t / q_t.norm(dim=-1, keepdim=True).clamp_min(1e-8)
         R = quat_to_rotmat(qn).flatten(-2)
-        if self.path.manifold == "sphere":
+        if self.path.manifold is SPHERE:
             return torch.cat([R, tau_t], dim=-1)
         return torch.cat([qn, R, tau_t], dim=-1)
 
@@ -244,7 +146,7 @@ class PoseFlowModel(nn.Module):
         for key in ("R_cam_from_world", "t_cam_from_world"):
             if key not in batch:
                 raise ValueError(f"batch is missing the target '{key}'")
-        feats = self._features(batch)  # backbone and network: under the caller's autocast
+        feats = self.batch_features(batch)  # backbone and network: under the caller's autocast
         B, N = feats.shape[:2]
         dev = feats.device
         dt = full_precision_dtype(feats.dtype)  # poses, paths and losses: >= float32
@@ -273,11 +175,7 @@ class PoseFlowModel(nn.Module):
 
         with geometry_precision(dev):
             rem = (1.0 - t)[:, None, None]
-            if self.path.manifold == "sphere":
-                q1_hat = quat_mul(rot.x_t, quat_exp(rem * v_rot))
-            else:
-                q1_hat = rot.x_t + rem * v_rot
-                q1_hat = q1_hat / q1_hat.norm(dim=-1, keepdim=True).clamp_min(1e-8)
+            q1_hat = self.path.manifold.endpoint(rot.x_t, v_rot, rem)
             tau1_hat = trans.x_t + rem * v_trans
 
             losses = {
@@ -311,6 +209,7 @@ class PoseFlowModel(nn.Module):
         steps: int = 30,
         solver: str = "euler",
         record: bool = False,
+        velocity_wrapper: Callable[[VelocityFn], VelocityFn] | None = None,
     ) -> SampleOutput:
         """Draw ``K = num_hypotheses`` pose sets per sample from features ``(B, N, D_feat)``.
 
@@ -318,16 +217,15 @@ class PoseFlowModel(nn.Module):
         reused at every step); the prior is drawn from ``generator``. ``solver`` is ``"euler"``
         (the paper's), ``"heun"`` or ``"midpoint"``. The result is re-canonicalised so frame 0 is
         exactly the identity (see the module docstring); shapes in :class:`SampleOutput`.
+
+        ``velocity_wrapper`` turns the learnt field ``(q (B*K, N, 4), tau (B*K, N, 3), t) ->
+        (v_rot, v_trans)`` into the field that is integrated (e.g. geometric guidance,
+        :class:`quacamfm.inference.guidance.EpipolarGuidance`); ``None`` integrates the learnt
+        field itself.
         """
         if not isinstance(generator, torch.Generator):
             raise TypeError("sample needs a torch.Generator (seeded by the caller)")
-        if int(num_hypotheses) != num_hypotheses or num_hypotheses < 1:
-            raise ValueError(f"num_hypotheses must be a positive integer, got {num_hypotheses}")
-        if feats.ndim != 3 or feats.shape[-1] != self.feat_dim:
-            raise ValueError(
-                f"feats must have shape (B, N, {self.feat_dim}), got {tuple(feats.shape)}"
-            )
-        K = int(num_hypotheses)
+        K = self.check_feats(feats, num_hypotheses)
         B, N = feats.shape[:2]
         # image tokens once for all steps and hypotheses: (B*K, N, d), row b*K + k
         tok = self.net.frame_tokens(feats).repeat_interleave(K, dim=0)
@@ -340,6 +238,9 @@ class PoseFlowModel(nn.Module):
         def field(q: torch.Tensor, tau: torch.Tensor, t: float):
             return self.velocity_from_tokens(tok, q, tau, t)
 
+        if velocity_wrapper is not None:
+            field = velocity_wrapper(field)
+
         res = integrate(
             field, q0, tau0, steps=steps, method=solver, manifold=self.path.manifold, record=record
         )
@@ -351,25 +252,4 @@ class PoseFlowModel(nn.Module):
             qt, tt = recanonicalize(res.q_traj, res.tau_traj)
             q_traj = qt.reshape(-1, B, K, N, 4)
             tau_traj = tt.reshape(-1, B, K, N, 3)
-        return SampleOutput(
-            q=q,
-            tau=tau,
-            R_cam_from_world=quat_to_rotmat(q),
-            t_cam_from_world=tau,
-            q_traj=q_traj,
-            tau_traj=tau_traj,
-        )
-
-    def predict(
-        self,
-        images: torch.Tensor,
-        num_hypotheses: int,
-        generator: torch.Generator,
-        steps: int = 30,
-        solver: str = "euler",
-        record: bool = False,
-    ) -> SampleOutput:
-        """``sample(encode(images), ...)`` for ``images (B, N, 3, S, S)`` in [0, 1]."""
-        with torch.no_grad():
-            feats = self.encode(images)
-        return self.sample(feats, num_hypotheses, generator, steps, solver, record)
+        return SampleOutput.from_state(q, tau, q_traj, tau_traj)

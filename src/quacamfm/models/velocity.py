@@ -30,7 +30,7 @@ import math
 import torch
 from torch import nn
 
-from .config import ModelConfig
+from quacamfm.configs.model import ModelConfig
 
 __all__ = [
     "SinusoidalTimeEmbedding",

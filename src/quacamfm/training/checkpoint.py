@@ -1,4 +1,4 @@
-"""Training checkpoints: atomic writes, strict loading, RNG state capture, model reloading.
+"""Training checkpoints: atomic writes, RNG state capture, the inference-only export.
 
 A checkpoint (``<run>/checkpoint.pt``, written with :func:`torch.save` to a temporary file in
 the same directory, then ``os.replace``) is a dict::
@@ -10,8 +10,9 @@ the same directory, then ``os.replace``) is a dict::
      "optimizer": ..., "scheduler": ..., "scaler": ... | None,
      "rng": {"torch", "cuda", "numpy", "python", "flow"}}
 
-The resolved config is also written beside it as ``config.json``. Everything is stored as
-tensors / plain Python so that ``torch.load(weights_only=True)`` reads it.
+The resolved config is also written beside it as ``config.json``. Reading and validation are
+:mod:`quacamfm.models.checkpoint`; rebuilding the model is :func:`quacamfm.methods.load_checkpoint`
+(re-exported here).
 """
 
 from __future__ import annotations
@@ -23,11 +24,20 @@ from typing import Any
 
 import numpy as np
 import torch
-from torch import nn
 
+from quacamfm.configs.train import TrainConfig, save_config
+from quacamfm.methods import load_checkpoint
+from quacamfm.models.checkpoint import (
+    CHECKPOINT_NAME,
+    CONFIG_NAME,
+    FORMAT,
+    VERSION,
+    check_model_config,
+    read_checkpoint,
+    resolve_checkpoint_path,
+    weights_to_load,
+)
 from quacamfm.utils import atomic_path
-
-from .config import TrainConfig, load_config, save_config
 
 __all__ = [
     "CHECKPOINT_NAME",
@@ -38,16 +48,9 @@ __all__ = [
     "read_checkpoint",
     "check_model_config",
     "load_checkpoint",
-    "build_model_from_config",
     "resolve_checkpoint_path",
     "export_inference_checkpoint",
 ]
-
-CHECKPOINT_NAME = "checkpoint.pt"
-CONFIG_NAME = "config.json"
-FORMAT = "quacamfm-train"
-VERSION = 1
-_REQUIRED = ("format", "version", "step", "data", "config", "model", "optimizer", "rng")
 
 
 def capture_rng(flow_generator: torch.Generator | None = None) -> dict[str, Any]:
@@ -97,105 +100,6 @@ def save_checkpoint(path: str | os.PathLike, state: dict[str, Any], cfg: TrainCo
     return path
 
 
-def resolve_checkpoint_path(path: str | os.PathLike) -> Path:
-    """A run directory (``<dir>/checkpoint.pt``) or a checkpoint file."""
-    path = Path(path)
-    if path.is_dir():
-        path = path / CHECKPOINT_NAME
-    if not path.is_file():
-        raise FileNotFoundError(f"checkpoint not found: {path}")
-    return path
-
-
-def read_checkpoint(path: str | os.PathLike, map_location: str | torch.device = "cpu") -> dict:
-    """Load and validate a checkpoint file; a corrupt, truncated or foreign file raises
-    ``ValueError`` naming it."""
-    path = resolve_checkpoint_path(path)
-    try:
-        ckpt = torch.load(path, map_location=map_location, weights_only=True)
-    except Exception as e:  # noqa: BLE001 - any failure to unpickle means an unreadable file
-        raise ValueError(f"cannot read checkpoint {path} (corrupt or truncated?): "
-                         f"{type(e).__name__}: {e}") from e
-    if not isinstance(ckpt, dict) or ckpt.get("format") != FORMAT:
-        raise ValueError(f"{path} is not a QuacamFM training checkpoint")
-    if ckpt.get("version") != VERSION:
-        raise ValueError(f"{path}: unsupported checkpoint version {ckpt.get('version')!r}")
-    missing = [k for k in _REQUIRED if k not in ckpt]
-    if missing:
-        raise ValueError(f"checkpoint {path} lacks {missing}")
-    return ckpt
-
-
-def check_model_config(ckpt: dict, cfg: TrainConfig, path: str | os.PathLike) -> None:
-    """Refuse a checkpoint written for another model configuration (``ValueError`` naming the
-    file and the differing keys). A field missing from the saved config (added to
-    :class:`ModelConfig` after the checkpoint was written) counts as its default, so older
-    checkpoints keep loading as long as they match on every field they record."""
-    saved = ckpt["config"].get("model", {})
-    try:
-        saved = type(cfg.model).from_dict(dict(saved)).to_dict()
-    except (TypeError, ValueError):
-        pass  # unknown keys or invalid values: compare the raw dicts, which names them
-    want = cfg.model.to_dict()
-    diff = sorted(k for k in set(saved) | set(want) if saved.get(k) != want.get(k))
-    if diff:
-        detail = ", ".join(f"model.{k}: checkpoint {saved.get(k)!r} vs config {want.get(k)!r}"
-                           for k in diff)
-        raise ValueError(f"checkpoint {path} was written for another model config ({detail})")
-
-
-def load_state_strict(module: nn.Module, sd: dict, path: str | os.PathLike, what: str) -> None:
-    """``load_state_dict(strict=True)`` whose errors become ``ValueError`` naming ``path``."""
-    try:
-        module.load_state_dict(sd, strict=True)
-    except (RuntimeError, KeyError) as e:
-        raise ValueError(f"checkpoint {path}: {what} weights do not fit the model: {e}") from e
-
-
-def build_model_from_config(cfg: TrainConfig, build_backbone: bool = True) -> nn.Module:
-    """The model of ``cfg.model`` from the method registry (``models.methods.build_model``)."""
-    from quacamfm.models.methods import build_model
-
-    return build_model(cfg.model, build_backbone=build_backbone)
-
-
-def load_checkpoint(
-    path: str | os.PathLike,
-    map_location: str | torch.device = "cpu",
-    use_ema: bool = True,
-    build_backbone: bool = True,
-) -> tuple[nn.Module, TrainConfig]:
-    """Rebuild the model of a run for evaluation / prediction.
-
-    ``path`` is a run directory or a checkpoint file. The config is read from the
-    ``config.json`` beside the checkpoint (falling back to the copy inside it); the EMA weights
-    are loaded when present (and ``use_ema``), else the raw ones. The model is returned in eval
-    mode. With ``build_backbone=False`` the backbone is skipped (cached features) and its
-    weights are ignored.
-    """
-    path = resolve_checkpoint_path(path)
-    ckpt = read_checkpoint(path, map_location)
-    cfg_path = path.parent / CONFIG_NAME
-    cfg = load_config(cfg_path) if cfg_path.is_file() else TrainConfig.from_dict(ckpt["config"])
-    check_model_config(ckpt, cfg, path)
-    model = build_model_from_config(cfg, build_backbone=build_backbone)
-    sd = ckpt["model"]
-    if use_ema and ckpt.get("ema"):
-        sd = {k[len("module."):]: v for k, v in ckpt["ema"].items() if k.startswith("module.")}
-    own = model.state_dict()
-    if not build_backbone:
-        sd = {k: v for k, v in sd.items() if k in own}
-    elif cfg.model.backbone_frozen:
-        # a run trained on cached features of a frozen backbone stores no backbone weights: the
-        # backbone was rebuilt above from its own config (embedded file or weights path), which
-        # is what made the cache; every other tensor is still loaded strictly
-        missing = {k: own[k] for k in own if k.startswith("backbone.") and k not in sd}
-        sd = {**missing, **sd}
-    load_state_strict(model, sd, path, "EMA" if use_ema and ckpt.get("ema") else "model")
-    model.to(map_location).eval()
-    return model, cfg
-
-
 #: state-dict entries kept in float32 by :func:`export_inference_checkpoint` with ``half=True``
 _FULL_PRECISION = ("feat_mean", "feat_std")
 
@@ -215,9 +119,7 @@ def export_inference_checkpoint(
     src = resolve_checkpoint_path(src)
     ckpt = read_checkpoint(src)
     cfg = TrainConfig.from_dict(ckpt["config"])
-    sd = ckpt["model"]
-    if ckpt.get("ema"):
-        sd = {k[len("module."):]: v for k, v in ckpt["ema"].items() if k.startswith("module.")}
+    sd, _ = weights_to_load(ckpt)
     if half:  # weights in float16; the feature statistics stay exact (they scale every input)
         sd = {k: v.half() if v.is_floating_point() and not k.endswith(_FULL_PRECISION) else v
               for k, v in sd.items()}

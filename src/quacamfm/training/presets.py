@@ -18,9 +18,9 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-from quacamfm.models.config import ModelConfig
+from quacamfm.configs.model import ModelConfig
 
-from .config import DataConfig, OptimConfig, TrainConfig
+from quacamfm.configs.train import DataConfig, OptimConfig, TrainConfig
 
 __all__ = ["PRESETS", "get_preset"]
 

@@ -1,6 +1,6 @@
 """The training loop (one process or many under ``torchrun``).
 
-:class:`Trainer` builds everything from a :class:`~quacamfm.training.config.TrainConfig`:
+:class:`Trainer` builds everything from a :class:`~quacamfm.configs.train.TrainConfig`:
 
 * the dataset (:class:`~quacamfm.data.co3d.Co3dDataset`; a synthetic dataset uses the same
   loader), batched by :class:`~quacamfm.data.sampling.VariableNBatchSampler` (N drawn per
@@ -42,19 +42,21 @@ import torch
 from torch import nn
 from torch.utils.data import DataLoader
 
+from quacamfm.configs.train import AMP_MODES, TrainConfig, save_config
 from quacamfm.data.collate import collate_poses
 from quacamfm.data.sampling import VariableNBatchSampler
-
-from .checkpoint import (
+from quacamfm.methods import build_model
+from quacamfm.models.backbones import build_backbone
+from quacamfm.models.checkpoint import (
     CHECKPOINT_NAME,
-    capture_rng,
     check_model_config,
     load_state_strict,
     read_checkpoint,
-    restore_rng,
-    save_checkpoint,
 )
-from .config import AMP_MODES, TrainConfig, save_config
+from quacamfm.models.feature_cache import CachedFeatureDataset, FeatureCache, build_feature_cache
+from quacamfm.models.velocity import set_feature_statistics
+
+from .checkpoint import capture_rng, restore_rng, save_checkpoint
 from .distributed import DistInfo, all_reduce_mean, barrier, init_distributed
 from .logging import MetricLogger
 from .schedule import build_scheduler
@@ -92,8 +94,6 @@ def flow_generator_seed(seed: int, rank: int) -> int:
 
 
 def _default_model_factory(mcfg, build_backbone: bool = True, feat_dim: int | None = None):
-    from quacamfm.models.methods import build_model
-
     return build_model(mcfg, build_backbone=build_backbone, feat_dim=feat_dim)
 
 
@@ -329,8 +329,6 @@ class Trainer:
 
     # ------------------------------------------------------------------ setup helpers
     def _set_feature_statistics(self, model: nn.Module) -> None:
-        from quacamfm.models.velocity import set_feature_statistics
-
         cache = getattr(self.dataset, "cache", None)
         if cache is None or not hasattr(cache, "statistics"):
             raise ValueError("model.feature_standardize needs a dataset with a feature cache "
@@ -339,13 +337,6 @@ class Trainer:
         set_feature_statistics(model, mean, std)
 
     def _cached(self, base: Any) -> tuple[Any, int]:
-        from quacamfm.models.backbones import build_backbone
-        from quacamfm.models.feature_cache import (
-            CachedFeatureDataset,
-            FeatureCache,
-            build_feature_cache,
-        )
-
         m = self.cfg.model
         path = Path(self.cfg.feature_cache_dir or self.out_dir / "feature_cache")
         backbone = build_backbone(m.backbone, weights=m.backbone_weights, frozen=True,

@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from quacamfm.models.config import ModelConfig
+from .model import ModelConfig
 from quacamfm.utils import atomic_write_json
 
 __all__ = [

@@ -58,7 +58,7 @@ class ModelConfig:
     rotation_path: str = _f(
         "slerp", "rotation path: 'slerp' (QuacamFM, angular velocity) or 'lerp' (QuacamFM-lerp)"
     )
-    method: str = _f("quacamfm", "model family (key of models.methods.METHODS)")
+    method: str = _f("quacamfm", "model family: quacamfm (slerp or lerp), posereg or diffusion")
     prior_rot_std: float = _f(1.0, "std of the prior's axis-angle rotation theta0 (radians)")
     prior_trans_std: float = _f(1.0, "std of the prior's translation tau0")
     # --- loss
@@ -121,6 +121,8 @@ class ModelConfig:
         unknown = sorted(set(d) - known)
         if unknown:
             raise ValueError(f"unknown ModelConfig keys: {unknown}")
+        if d.get("method") == "quacamfm-lerp":  # older configs: the lerp ablation's old name
+            d = dict(d) | {"method": "quacamfm", "rotation_path": "lerp"}
         return cls(**d)
 
 

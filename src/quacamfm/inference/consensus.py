@@ -4,7 +4,7 @@ A stochastic method (QuacamFM, QuacamFM-lerp, Diffusion) gives K samples of the 
 one item; each sample carries its own sampling error. The consensus is their average, taken
 in a common world frame:
 
-1. **Medoid** ``m`` of the K hypotheses (:func:`quacamfm.baselines.uncertainty.
+1. **Medoid** ``m`` of the K hypotheses (:func:`quacamfm.inference.uncertainty.
    hypothesis_uncertainty`: the hypothesis with the lowest mean relative-rotation distance
    to the others). Needs no ground truth.
 2. **Inliers**: hypotheses whose mean relative-rotation distance to the medoid is at most
@@ -24,25 +24,25 @@ in a common world frame:
 Poses are OpenCV ``cam_from_world``: ``R (K, N, 3, 3)``, ``t (K, N, 3)``; the result is in
 the medoid's world frame. With K = 1 the consensus is that hypothesis.
 
-:func:`consensus_pose` is the API; :class:`ConsensusPredictor` (registered as
-``"consensus"``, spec ``consensus:INNER_SPEC``, e.g. ``consensus:quacamfm:RUN_DIR``) asks the
-inner method for K hypotheses and returns K with the consensus first (then the medoid and the
-other hypotheses, the last one dropped to keep K), so the eval harness' ``"first"`` selection
-reports the consensus of K.
+:func:`consensus_pose` is the API; :func:`consensus_prediction` returns K hypotheses with the
+consensus first (then the medoid and the other hypotheses, the last one dropped to keep K), so
+the eval harness' ``"first"`` selection reports the consensus of K (the ``consensus:`` wrapper
+of :mod:`quacamfm.inference.wrappers`).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
 
 import roma
 import torch
 
-from quacamfm.baselines.uncertainty import hypothesis_distances, medoid_index
 from quacamfm.geometry.cameras import camera_centres
 
-__all__ = ["Consensus", "consensus_pose", "consensus_prediction", "ConsensusPredictor"]
+from .predictor import Prediction
+from .uncertainty import camera_spread, hypothesis_distances, medoid_index
+
+__all__ = ["Consensus", "consensus_pose", "consensus_prediction", "DEFAULT_TRIM"]
 
 #: default inlier rule: mean relative-rotation distance to the medoid <= 1.5 x the median
 DEFAULT_TRIM = 1.5
@@ -57,6 +57,7 @@ class Consensus:
     valid: torch.Tensor  # (N,) bool: valid in at least one averaged hypothesis
     medoid: int  # index of the medoid among the K inputs
     used: torch.Tensor  # (K,) bool: hypotheses in the mean
+    spread_deg: torch.Tensor  # (N,) each camera's spread around the medoid (degrees)
 
 
 def _check(R: torch.Tensor, t: torch.Tensor, valid: torch.Tensor | None):
@@ -107,6 +108,7 @@ def consensus_pose(
     t = torch.where(valid[..., None], t, 0.0)
     D = hypothesis_distances(R)  # (K, K) degrees
     m = medoid_index(D)
+    spread = camera_spread(R, m)
     used = valid.any(-1).clone()
     used[m] = True
     if trim is not None and K > 2:
@@ -149,16 +151,17 @@ def consensus_pose(
     C_out = C_sum / count.clamp_min(1.0)[:, None]
     t_out = torch.where(ok[:, None], -(R_out @ C_out[..., None])[..., 0],
                         torch.full_like(C_out, float("nan")))
-    return Consensus(R_out, t_out, ok, m, used)
+    return Consensus(R_out, t_out, ok, m, used, spread)
 
 
-def consensus_prediction(pred: Any, trim: float | None = DEFAULT_TRIM) -> Any:
-    """A :class:`~quacamfm.evaluation.predictors.Prediction` of K hypotheses with the
+def consensus_prediction(pred: Prediction, trim: float | None = DEFAULT_TRIM) -> Prediction:
+    """A :class:`~quacamfm.inference.predictor.Prediction` of K hypotheses with the
     consensus at index 0, the medoid at 1 and the other hypotheses after it in their order
-    (the last one dropped, to keep K). ``extra`` gains ``"consensus_medoid_index"`` and
-    ``"consensus_used"`` (K bools). With K = 1 the prediction is returned unchanged."""
-    from quacamfm.evaluation.predictors import Prediction
-
+    (the last one dropped, to keep K). ``extra`` gains ``"consensus_medoid_index"``,
+    ``"consensus_used"`` (K bools) and ``"spread_deg"`` (N floats, each camera's spread around
+    the medoid, :func:`~quacamfm.inference.uncertainty.hypothesis_uncertainty`). A recorded path
+    is kept: the consensus gets the medoid's path, its last state the consensus. With K = 1 the
+    prediction is returned unchanged."""
     K = pred.num_hypotheses
     if K == 1:
         return pred
@@ -170,27 +173,11 @@ def consensus_prediction(pred: Any, trim: float | None = DEFAULT_TRIM) -> Any:
     t = torch.cat([c.t_cam_from_world.to(dtype)[None], pred.t_cam_from_world[order]])
     v = torch.cat([c.valid[None], pred.valid[order]])
     extra = dict(pred.extra) | {"consensus_medoid_index": c.medoid,
-                                "consensus_used": c.used.tolist()}
-    return Prediction(R, t, v, extra)
-
-
-try:  # the evaluation package is optional for the pure functions above
-    from quacamfm.evaluation.predictors import WrappingPredictor
-
-    class ConsensusPredictor(WrappingPredictor):
-        """Wraps another predictor: asks it for K hypotheses and returns their consensus first
-        (:func:`consensus_prediction`, the default inlier rule), so the harness' ``"first"``
-        selection is the consensus of K."""
-
-        method = "consensus"
-
-        def __init__(self, inner, trim: float | None = DEFAULT_TRIM) -> None:
-            super().__init__(inner)
-            self.trim = trim
-            self.config = self.config | {"trim": trim}
-
-        def transform(self, pred):
-            return consensus_prediction(pred, self.trim)
-
-except ImportError:  # pragma: no cover
-    ConsensusPredictor = None
+                                "consensus_used": c.used.tolist(),
+                                "spread_deg": c.spread_deg.tolist()}
+    R_traj = t_traj = None
+    if pred.R_traj is not None:
+        R_traj = torch.cat([pred.R_traj[:, [c.medoid]], pred.R_traj[:, order]], 1)
+        t_traj = torch.cat([pred.t_traj[:, [c.medoid]], pred.t_traj[:, order]], 1)
+        R_traj[-1, 0], t_traj[-1, 0] = R[0], t[0]
+    return Prediction(R, t, v, extra, R_traj, t_traj)

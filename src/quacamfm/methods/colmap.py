@@ -37,7 +37,13 @@ from typing import Any
 import numpy as np
 import torch
 
-__all__ = ["ColmapResult", "require_pycolmap", "run_colmap", "ColmapPredictor"]
+from quacamfm.inference.predictor import Prediction, Predictor, Timer
+from quacamfm.io.co3d import load_frame_annotations
+from quacamfm.models.base import check_num_hypotheses
+
+from .spec import BuildContext, MethodSpec
+
+__all__ = ["ColmapResult", "require_pycolmap", "run_colmap", "ColmapPredictor", "COLMAP"]
 
 log = logging.getLogger(__name__)
 
@@ -251,8 +257,6 @@ def _annotated_path(root: Path, cat: str, seq: str, num: int) -> Path | None:
     if not ann.is_file():
         return None
     if ann not in _ANN_CACHE:
-        from quacamfm.io.co3d import load_frame_annotations
-
         frames = load_frame_annotations(ann)
         _ANN_CACHE[ann] = {(str(f["sequence_name"]), int(f["frame_number"])): f["image"]["path"]
                            for f in frames}
@@ -260,71 +264,71 @@ def _annotated_path(root: Path, cat: str, seq: str, num: int) -> Path | None:
     return None if rel is None else root / rel
 
 
-def _make_predictor_class():
-    from quacamfm.evaluation.predictors import Prediction, Predictor, Timer, _check_k
+class ColmapPredictor(Predictor):
+    """COLMAP as a :class:`~quacamfm.inference.predictor.Predictor` (module docstring).
 
-    class ColmapPredictor(Predictor):
-        """COLMAP as a :class:`~quacamfm.evaluation.predictors.Predictor` (module docstring).
+    Args:
+        root: dataset root for the original frames (``colmap:ROOT``), or ``None``.
+        max_features, num_threads: see :func:`run_colmap`.
+    """
 
-        Args:
-            root: dataset root for the original frames (``colmap:ROOT``), or ``None``.
-            max_features, num_threads: see :func:`run_colmap`.
-        """
+    name = "colmap"
 
-        name = "colmap"
+    def __init__(self, root: str | Path | None = None, device: str = "cpu",
+                 max_features: int = 4096, num_threads: int = 1) -> None:
+        super().__init__("cpu")
+        require_pycolmap()
+        self.root = None if root is None else Path(root)
+        if self.root is not None and not self.root.is_dir():
+            raise FileNotFoundError(f"COLMAP dataset root not found: {self.root}")
+        self.needs_images = self.root is None
+        self.max_features, self.num_threads = int(max_features), int(num_threads)
+        self.config = {"method": "colmap", "root": None if root is None else str(root),
+                       "max_features": self.max_features}
 
-        def __init__(self, root: str | Path | None = None, device: str = "cpu",
-                     max_features: int = 4096, num_threads: int = 1) -> None:
-            super().__init__("cpu")
-            require_pycolmap()
-            self.root = None if root is None else Path(root)
-            if self.root is not None and not self.root.is_dir():
-                raise FileNotFoundError(f"COLMAP dataset root not found: {self.root}")
-            self.needs_images = self.root is None
-            self.max_features, self.num_threads = int(max_features), int(num_threads)
-            self.config = {"method": "colmap", "root": None if root is None else str(root),
-                           "max_features": self.max_features}
+    def _inputs(self, item: dict[str, Any]) -> tuple[list[Any], Any, str]:
+        if item.get("paths"):
+            return [Path(p) for p in item["paths"]], None, "paths"
+        if self.root is not None and item.get("frame_keys"):
+            return resolve_frame_paths(self.root, item["frame_keys"]), None, "original"
+        if "images" in item:
+            intr = None
+            if "focal_px" in item and "principal_px" in item:
+                intr = (item["focal_px"], item["principal_px"])
+            return list(torch.as_tensor(item["images"])), intr, "crops"
+        raise ValueError("colmap: the item has no 'paths', no 'images' and no dataset root "
+                         "was given (use colmap:ROOT)")
 
-        @classmethod
-        def from_spec(cls, arg: str | None, device: str = "cpu", **_: Any) -> ColmapPredictor:
-            return cls(arg or None, device=device)
-
-        def _inputs(self, item: dict[str, Any]) -> tuple[list[Any], Any, str]:
-            if item.get("paths"):
-                return [Path(p) for p in item["paths"]], None, "paths"
-            if self.root is not None and item.get("frame_keys"):
-                return resolve_frame_paths(self.root, item["frame_keys"]), None, "original"
-            if "images" in item:
-                intr = None
-                if "focal_px" in item and "principal_px" in item:
-                    intr = (item["focal_px"], item["principal_px"])
-                return list(torch.as_tensor(item["images"])), intr, "crops"
-            raise ValueError("colmap: the item has no 'paths', no 'images' and no dataset root "
-                             "was given (use colmap:ROOT)")
-
-        def predict(self, item: dict[str, Any], num_hypotheses: int,
-                    generator: torch.Generator) -> Prediction:
-            k = _check_k(num_hypotheses)
-            timer = Timer("cpu")
-            with timer.section("total"):
-                images, intr, source = self._inputs(item)
-                res = run_colmap(images, intr, max_features=self.max_features,
-                                 num_threads=self.num_threads)
-            R = torch.as_tensor(res.R_cam_from_world, dtype=torch.float32)
-            t = torch.as_tensor(res.t_cam_from_world, dtype=torch.float32)
-            v = torch.as_tensor(res.valid)
-            n = R.shape[0]
-            extra = {"time_backbone_s": 0.0, "time_flow_s": res.time_s,
-                     "time_total_s": timer.parts["total"], "num_registered": res.num_registered,
-                     "num_models": res.num_models, "image_source": source}
-            return Prediction(R[None].expand(k, n, 3, 3).clone(),
-                              t[None].expand(k, n, 3).clone(),
-                              v[None].expand(k, n).clone(), extra)
-
-    return ColmapPredictor
+    def predict(self, item: dict[str, Any], num_hypotheses: int,
+                generator: torch.Generator, record: bool = False) -> Prediction:
+        k = check_num_hypotheses(num_hypotheses)
+        self.check_record(record)
+        timer = Timer("cpu")
+        with timer.section("total"):
+            images, intr, source = self._inputs(item)
+            res = run_colmap(images, intr, max_features=self.max_features,
+                             num_threads=self.num_threads)
+        R = torch.as_tensor(res.R_cam_from_world, dtype=torch.float32)
+        t = torch.as_tensor(res.t_cam_from_world, dtype=torch.float32)
+        v = torch.as_tensor(res.valid)
+        n = R.shape[0]
+        extra = {"time_backbone_s": 0.0, "time_flow_s": res.time_s,
+                 "time_total_s": timer.parts["total"], "num_registered": res.num_registered,
+                 "num_models": res.num_models, "image_source": source}
+        return Prediction(R[None].expand(k, n, 3, 3).clone(),
+                          t[None].expand(k, n, 3).clone(),
+                          v[None].expand(k, n).clone(), extra)
 
 
-try:
-    ColmapPredictor = _make_predictor_class()
-except ImportError:  # pragma: no cover - evaluation package unavailable
-    ColmapPredictor = None
+def _build(ctx: BuildContext) -> ColmapPredictor:
+    return ColmapPredictor(ctx.arg or None, device=ctx.device)
+
+
+COLMAP = MethodSpec(
+    name="colmap",
+    description="COLMAP incremental SfM through pycolmap (SIFT, exhaustive matching); "
+                "unregistered cameras count as failures",
+    build=_build,
+    arg="[ROOT]: a CO3D-layout dataset root, to read its original frames",
+    extras=(("pycolmap", "colmap"),),
+)

@@ -26,14 +26,14 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
+from quacamfm.configs.model import ModelConfig
 from quacamfm.geometry.quaternion import quat_canonical_sign, rotmat_to_quat
-from quacamfm.models.config import ModelConfig
-from quacamfm.models.pose_flow import SampleOutput, geometry_precision, recanonicalize
-from quacamfm.models.velocity import FrameTokenTransformer, full_precision_dtype
 
-from .posereg import TrunkPoseModel, _make_predictor_class, _output
+from .base import SampleOutput, geometry_precision, recanonicalize
+from .trunk import TrunkPoseModel
+from .velocity import FrameTokenTransformer, full_precision_dtype
 
-__all__ = ["linear_beta_schedule", "DiffusionModel", "DiffusionPredictor"]
+__all__ = ["linear_beta_schedule", "DiffusionModel"]
 
 NUM_STEPS = 100
 BETA_START = 1e-4
@@ -105,8 +105,8 @@ class DiffusionModel(TrunkPoseModel):
         ``generator``."""
         if not isinstance(generator, torch.Generator):
             raise TypeError("compute_loss needs a torch.Generator (seeded by the caller)")
-        feats = self._features(batch)
-        R1, t1 = self._targets(batch, feats)
+        feats = self.batch_features(batch)
+        R1, t1 = self.targets(batch, feats)
         r = self.cfg.time_repeats
         B, N = feats.shape[:2]
         x0 = self.poses_to_state(R1, t1).repeat(r, 1, 1)
@@ -135,7 +135,7 @@ class DiffusionModel(TrunkPoseModel):
         normalised states of all ``T + 1`` steps. Returns :class:`SampleOutput` ``(B, K, N, .)``."""
         if not isinstance(generator, torch.Generator):
             raise TypeError("sample needs a torch.Generator (seeded by the caller)")
-        K = self._check_feats(feats, num_hypotheses)
+        K = self.check_feats(feats, num_hypotheses)
         B, N = feats.shape[:2]
         tok = self.trunk_inputs(feats).repeat_interleave(K, dim=0)  # once for all T steps
         gdev = generator.device
@@ -166,11 +166,6 @@ class DiffusionModel(TrunkPoseModel):
         q, tau = q.reshape(B, K, N, 4), tau.reshape(B, K, N, 3)
         if record:
             qt, tt = to_poses(torch.stack(traj))
-            return _output(q, tau, qt.reshape(-1, B, K, N, 4), tt.reshape(-1, B, K, N, 3))
-        return _output(q, tau)
-
-
-try:
-    DiffusionPredictor = _make_predictor_class(DiffusionModel, "diffusion", "num_steps")
-except ImportError:  # pragma: no cover - evaluation package unavailable
-    DiffusionPredictor = None
+            return SampleOutput.from_state(q, tau, qt.reshape(-1, B, K, N, 4),
+                                          tt.reshape(-1, B, K, N, 3))
+        return SampleOutput.from_state(q, tau)

@@ -1,0 +1,1 @@
+"""Correspondences between images (key points and matches), for guidance and geometry."""

@@ -1,0 +1,84 @@
+"""Reference methods that bound every table: ``oracle`` (the ground truth through the whole
+pipeline: scores 100) and ``random`` (poses drawn from the flow prior: chance level)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+
+from quacamfm.flow.priors import PosePrior
+from quacamfm.geometry.quaternion import rotmat_to_quat
+from quacamfm.inference.predictor import Prediction, Predictor, Timer, num_frames, state_to_poses
+from quacamfm.models.base import check_num_hypotheses
+
+from .spec import MethodSpec
+
+__all__ = ["OraclePredictor", "RandomPredictor", "ORACLE", "RANDOM"]
+
+
+class OraclePredictor(Predictor):
+    """Ground truth passed through the model's output conversions (sanity check: 100 on every
+    metric). The canonical targets are converted to XYZW quaternions (with a random sign per
+    camera drawn from the generator, to exercise the double cover) and back via
+    :func:`state_to_poses`, in float32, K times."""
+
+    name = "oracle"
+
+    def predict(
+        self, item: dict[str, Any], num_hypotheses: int, generator: torch.Generator,
+        record: bool = False,
+    ) -> Prediction:
+        k = check_num_hypotheses(num_hypotheses)
+        self.check_record(record)
+        timer = Timer(self.device)
+        with timer.section("total"):
+            R = torch.as_tensor(item["R_cam_from_world"], dtype=torch.float32)
+            t = torch.as_tensor(item["t_cam_from_world"], dtype=torch.float32)
+            q = rotmat_to_quat(R)  # (N, 4) XYZW
+            n = q.shape[0]
+            sign = torch.randint(0, 2, (k, n, 1), generator=generator).float() * 2 - 1
+            Rk, tk = state_to_poses(q[None] * sign, t[None].expand(k, n, 3).clone())
+        extra = {"time_backbone_s": 0.0, "time_flow_s": 0.0, "time_total_s": timer.parts["total"]}
+        return Prediction(Rk, tk, torch.ones(k, n, dtype=torch.bool), extra)
+
+
+class RandomPredictor(Predictor):
+    """Poses drawn from the flow prior (``q0 = Exp(theta0)``, ``theta0 ~ N(0, rot_std^2 I)``,
+    ``tau0 ~ N(0, trans_std^2 I)``) with the caller's generator: chance level."""
+
+    name = "random"
+
+    def __init__(self, device: str | torch.device = "cpu", rot_std: float = 1.0,
+                 trans_std: float = 1.0) -> None:
+        super().__init__(device)
+        self.prior = PosePrior(rot_std=rot_std, trans_std=trans_std)
+        self.config = {"method": "random", "rot_std": rot_std, "trans_std": trans_std}
+
+    def predict(
+        self, item: dict[str, Any], num_hypotheses: int, generator: torch.Generator,
+        record: bool = False,
+    ) -> Prediction:
+        k = check_num_hypotheses(num_hypotheses)
+        self.check_record(record)
+        n = num_frames(item)
+        timer = Timer(self.device)
+        with timer.section("total"):
+            q, tau = self.prior.sample((k, n), generator=generator)
+            R, t = state_to_poses(q, tau)
+        extra = {"time_backbone_s": 0.0, "time_flow_s": 0.0, "time_total_s": timer.parts["total"]}
+        return Prediction(R, t, torch.ones(k, n, dtype=torch.bool), extra)
+
+
+ORACLE = MethodSpec(
+    name="oracle",
+    description="the ground truth through the pipeline's conversions (scores 100: checks "
+                "the harness)",
+    build=lambda ctx: OraclePredictor(ctx.device),
+)
+
+RANDOM = MethodSpec(
+    name="random",
+    description="poses drawn from the flow prior (chance level)",
+    build=lambda ctx: RandomPredictor(ctx.device),
+)
