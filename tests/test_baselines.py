@@ -10,8 +10,9 @@ import torch
 from quacamfm.baselines import QuacamfmLerpModel
 from quacamfm.baselines.diffusion import DiffusionModel, linear_beta_schedule
 from quacamfm.baselines.posereg import PoseRegModel, rot6d_to_rotmat
+from quacamfm.data.datasets import build_dataset
 from quacamfm.evaluation.predictors import PREDICTORS, build_predictor
-from quacamfm.evaluation.runner import build_dataset, run_eval
+from quacamfm.evaluation.runner import run_eval
 from quacamfm.geometry.quaternion import quat_to_rotmat
 from quacamfm.models.config import ModelConfig
 from quacamfm.models.methods import METHODS, build_model
@@ -82,7 +83,7 @@ def test_baseline_trains_tiny_and_evaluates(method, synth_root, cache_dir, tmp_p
         # steps / solver do not change the DDPM (always its 100 steps)
         other = model.sample(feats, 3, torch.Generator().manual_seed(0), steps=30, solver="heun")
         assert torch.equal(other.q, out.q)
-    items = [build_dataset(f"synthetic:{synth_root}", 3, image_size=32)[0]]
+    items = [build_dataset(f"synthetic:{synth_root}", "test", 3, image_size=32)[0]]
     res = run_eval(f"{method}:{run}", items, num_frames=3, num_hypotheses=2, steps=5)
     rows = [r for r in res["results"] if r["selection"] == "first"]
     assert rows and all(np.isfinite(v) for r in rows for v in r["mean"].values()

@@ -13,6 +13,7 @@ from PIL import Image
 from scipy.spatial.transform import Rotation
 
 from quacamfm.cli.main import main
+from quacamfm.data.datasets import parse_dataset_spec
 from quacamfm.data.synthetic.generate import generate_dataset
 from quacamfm.evaluation import metrics
 from quacamfm.evaluation.predictors import (
@@ -26,7 +27,6 @@ from quacamfm.evaluation.predictors import (
 )
 from quacamfm.evaluation.report import load_results, merge_results
 from quacamfm.evaluation.runner import (
-    parse_dataset_spec,
     parse_frames,
     run_eval,
     select_best_hypothesis,

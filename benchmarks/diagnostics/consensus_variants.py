@@ -16,10 +16,11 @@ import roma
 import torch
 
 from quacamfm.baselines.uncertainty import _rel_angle, hypothesis_uncertainty, relative_rotations
+from quacamfm.data.datasets import build_dataset, items_per_category
 from quacamfm.evaluation.metrics import umeyama
 from quacamfm.evaluation.predictors import build_predictor
 from quacamfm.evaluation.protocols import aggregate, evaluate_sample
-from quacamfm.evaluation.runner import _items, build_dataset, sample_seed
+from quacamfm.evaluation.runner import sample_seed
 
 from _common import DATA
 
@@ -49,9 +50,9 @@ def mean_of(R, t, ref, trim=None):
 
 run, split, K, maxseq = sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4])
 pred = build_predictor(f"quacamfm:{run}", steps=30)
-ds = build_dataset(f"synthetic:{DATA}:{split}", 10, image_size=pred.image_size or 224,
+ds = build_dataset(f"synthetic:{DATA}:{split}", "test", 10, image_size=pred.image_size or 224,
                    load_images=pred.needs_images, seed=0)
-idx = _items(ds, maxseq if maxseq > 0 else None)
+idx = items_per_category(ds, maxseq if maxseq > 0 else None)
 names = ["first", "medoid", "mean_all", "mean_trim2", "mean_trim1.5"]
 recs = {n: [] for n in names}
 t0 = time.time()

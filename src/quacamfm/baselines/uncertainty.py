@@ -190,13 +190,14 @@ def spread_error_study(
     per-camera spread with the per-camera error of the medoid (Spearman). Reference cameras
     are included (their relative rotations are as uncertain as any other's). Returns
     ``{"overall", "per_category", "symmetric", "first_vs_medoid", ...}``."""
+    from quacamfm.data.datasets import build_dataset, items_per_category, parse_dataset_spec
     from quacamfm.evaluation.predictors import build_predictor
-    from quacamfm.evaluation.runner import _items, build_dataset, parse_dataset_spec, sample_seed
+    from quacamfm.evaluation.runner import sample_seed
 
     if num_hypotheses < 2:
         raise ValueError(f"the spread needs num_hypotheses >= 2, got {num_hypotheses}")
     pred = build_predictor(method, device=device, steps=steps)
-    ds = build_dataset(dataset, num_frames, image_size=pred.image_size or 224,
+    ds = build_dataset(dataset, "test", num_frames, image_size=pred.image_size or 224,
                        load_images=pred.needs_images, seed=seed)
     spec = parse_dataset_spec(dataset)
     symmetric: list[str] = []
@@ -206,7 +207,7 @@ def spread_error_study(
     spreads: dict[str, list[float]] = {}
     errors: dict[str, list[float]] = {}
     err_first, err_medoid = [], []
-    for i in _items(ds, max_sequences):
+    for i in items_per_category(ds, max_sequences):
         item = ds[i]
         g = torch.Generator().manual_seed(sample_seed(seed, num_frames, i))
         p = pred.predict(item, num_hypotheses, g)

@@ -13,38 +13,29 @@ methods run). For each method and ``N`` it reports
 Tables come from :func:`quacamfm.evaluation.protocols.aggregate`: pairs pooled per category,
 then the mean over categories.
 
-Dataset specs (``KIND:ROOT[:CATEGORIES]``):
-
-* ``synthetic:ROOT[:seen|unseen|all]`` -- the generated CO3D-format dataset; categories from
-  ``ROOT/synth_meta.json``; the CO3D "at least 50 frames" filter is relaxed to ``N``;
-* ``co3d:ROOT[:seen|unseen|all|cat1,cat2]`` -- CO3Dv2 test split (official or preprocessed);
-* ``re10k:ROOT`` -- RealEstate10K test split (zero-shot);
-* ``photos:FOLDER`` -- a folder of photos with ground-truth cameras
-  (:class:`quacamfm.data.photos.PhotoFolder`).
+Test sets are dataset specs (``KIND:ROOT[:CATEGORIES]``, e.g. ``synthetic:ROOT:seen``,
+``co3d:ROOT:unseen``, ``re10k:ROOT``, ``photos:FOLDER``; see :mod:`quacamfm.data.datasets`),
+built with ``split="test"``.
 """
 
 from __future__ import annotations
 
-import inspect
-import json
 import logging
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 
+from quacamfm.data.datasets import DatasetSpec, build_dataset, items_per_category
+
 from . import metrics
 from .predictors import Prediction, Predictor, build_predictor
 from .protocols import aggregate, evaluate_sample, get_protocol
 
 __all__ = [
-    "DatasetSpec",
-    "parse_dataset_spec",
-    "build_dataset",
     "parse_frames",
     "sample_seed",
     "select_best_hypothesis",
@@ -55,161 +46,8 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
-DATASET_KINDS = ("synthetic", "co3d", "re10k", "photos")
 #: selection keys in the results, in table order
 SELECTIONS = ("first", "best_of_k_oracle")
-_CATEGORY_SETS = ("seen", "unseen", "all")
-
-
-# ------------------------------------------------------------------ dataset specs
-@dataclass(frozen=True)
-class DatasetSpec:
-    """A parsed dataset spec (see the module docstring)."""
-
-    kind: str
-    root: Path
-    categories: str | None = None
-
-    def __str__(self) -> str:
-        tail = f":{self.categories}" if self.categories else ""
-        return f"{self.kind}:{self.root}{tail}"
-
-
-def parse_dataset_spec(spec: str) -> DatasetSpec:
-    """``"co3d:/data/co3d:unseen"`` -> :class:`DatasetSpec`; errors name the spec or path."""
-    s = str(spec).strip()
-    kind, sep, rest = s.partition(":")
-    kind = kind.strip().lower()
-    if not sep or not rest:
-        raise ValueError(f"dataset spec {spec!r} must look like KIND:PATH with KIND one of "
-                         f"{list(DATASET_KINDS)} (e.g. co3d:/data/co3d:seen)")
-    if kind not in DATASET_KINDS:
-        raise ValueError(f"unknown dataset kind {kind!r} in {spec!r}; expected one of "
-                         f"{list(DATASET_KINDS)}")
-    root, cats = Path(rest), None
-    if not root.exists() and ":" in rest and kind in ("synthetic", "co3d"):
-        head, _, tail = rest.rpartition(":")
-        root, cats = Path(head), tail.strip()
-        if not cats:
-            raise ValueError(f"empty category selection in dataset spec {spec!r}")
-        if kind == "synthetic" and cats.lower() not in _CATEGORY_SETS:
-            raise ValueError(f"synthetic category selection must be one of {_CATEGORY_SETS}, "
-                             f"got {cats!r} in {spec!r}")
-    if not root.exists():
-        raise FileNotFoundError(f"dataset path not found: {root} (from spec {spec!r})")
-    return DatasetSpec(kind, root, cats)
-
-
-def _synthetic_categories(root: Path, which: str | None) -> list[str]:
-    meta_path = root / "synth_meta.json"
-    if not meta_path.is_file():
-        raise FileNotFoundError(f"synthetic dataset metadata not found: {meta_path}")
-    try:
-        meta = json.loads(meta_path.read_text())
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"cannot parse {meta_path}: {exc}") from exc
-
-    def get(key: str) -> list[str]:
-        for k in (key, f"{key}_categories"):
-            if k in meta:
-                return [str(c) for c in meta[k]]
-        cats = meta.get("categories")
-        if isinstance(cats, dict) and key in cats:
-            return [str(c) for c in cats[key]]
-        raise ValueError(f"{meta_path} lists no '{key}' categories (keys: {sorted(meta)})")
-
-    which = (which or "seen").lower()
-    if which == "all":
-        return sorted(set(get("seen")) | set(get("unseen")))
-    return get(which)
-
-
-def _call_supported(cls: Callable, **kwargs: Any) -> Any:
-    """Call ``cls`` with the keyword arguments its signature accepts (others dropped)."""
-    params = inspect.signature(cls).parameters
-    if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values()):
-        return cls(**kwargs)
-    return cls(**{k: v for k, v in kwargs.items() if k in params})
-
-
-def build_dataset(
-    spec: str | DatasetSpec,
-    num_frames: int,
-    image_size: int = 224,
-    load_images: bool = True,
-    seed: int = 0,
-    **options: Any,
-) -> torch.utils.data.Dataset:
-    """Test-split dataset of a spec with ``num_frames`` frames per item (protocol sampling).
-
-    ``options`` go to the dataset class (e.g. ``min_frames``, ``subset``, ``layout``).
-    """
-    ds = spec if isinstance(spec, DatasetSpec) else parse_dataset_spec(spec)
-    common = {"num_frames": int(num_frames), "image_size": int(image_size),
-              "load_images": bool(load_images), "seed": int(seed)}
-    if ds.kind in ("co3d", "synthetic"):
-        from quacamfm.data.co3d import Co3dDataset
-
-        if ds.kind == "synthetic":
-            cats: Any = _synthetic_categories(ds.root, ds.categories)
-            options.setdefault("min_frames", int(num_frames))
-        else:
-            cats = ds.categories
-        return Co3dDataset(ds.root, categories=cats, split="test", **common, **options)
-    if ds.kind == "re10k":
-        from quacamfm.data.re10k import Re10kDataset
-
-        return Re10kDataset(ds.root, split=options.pop("split", "test"), **common, **options)
-    try:
-        from quacamfm.data.photos import PhotoFolder
-    except ImportError as exc:
-        raise RuntimeError(f"photos datasets need quacamfm.data.photos ({exc})") from exc
-    folder = _call_supported(PhotoFolder, path=ds.root, image_size=int(image_size), **options)
-    return PhotoSubset(folder, int(num_frames), int(seed))
-
-
-class PhotoSubset(torch.utils.data.Dataset):
-    """One item of ``N`` photos of a :class:`~quacamfm.data.photos.PhotoFolder` with ground
-    truth: ``N`` frames drawn without replacement with ``numpy.random.default_rng(seed)``,
-    sorted by file name (reference = first), re-canonicalised on the subset."""
-
-    def __init__(self, folder: Any, num_frames: int, seed: int = 0) -> None:
-        if not getattr(folder, "has_ground_truth", False):
-            raise ValueError(f"photo folder {getattr(folder, 'folder', '?')} has no ground-truth "
-                             "cameras (gt_cameras.npz, transforms.json or a COLMAP model)")
-        self.folder = folder
-        self.full = folder[0]
-        total = int(self.full["R_cam_from_world"].shape[0])
-        if num_frames > total:
-            raise ValueError(f"photo folder {getattr(folder, 'folder', '?')} has {total} photos, "
-                             f"fewer than N={num_frames}")
-        pick = np.random.default_rng(seed).choice(total, size=num_frames, replace=False)
-        self.index = sorted(int(k) for k in pick)
-        self.test_tuples = [("photos", str(self.full.get("sequence")), self.index)]
-
-    def __len__(self) -> int:
-        return 1
-
-    def __getitem__(self, i: int) -> dict[str, Any]:
-        if i != 0:
-            raise IndexError(f"index {i} out of range for 1 item")
-        from quacamfm.geometry.canonical import canonicalize
-
-        full, idx, total = self.full, self.index, int(self.full["R_cam_from_world"].shape[0])
-        item: dict[str, Any] = {}
-        for k, v in full.items():
-            if isinstance(v, torch.Tensor) and v.ndim >= 1 and v.shape[0] == total:
-                item[k] = v[idx]
-            elif isinstance(v, list) and len(v) == total:
-                item[k] = [v[j] for j in idx]
-            else:
-                item[k] = v
-        # the folder's canonical frame is that of its first photo: redo it for the subset
-        R, t, scale = canonicalize(item["R_cam_from_world"].double(),
-                                   item["t_cam_from_world"].double(), ref=0)
-        item["R_cam_from_world"], item["t_cam_from_world"] = R.float(), t.float()
-        item["scale"] = (scale * torch.as_tensor(full.get("scale", 1.0))).float().reshape(())
-        return item
 
 
 def parse_frames(frames: int | str | Sequence[int]) -> list[int]:
@@ -249,27 +87,6 @@ def select_best_hypothesis(pred: Prediction, R_gt: torch.Tensor, t_gt: torch.Ten
                                          R_gt, t_gt, valid=pred.valid[k])
         errs.append(float(rot.mean()))
     return int(np.argmin(errs))
-
-
-def _items(dataset: Any, max_sequences: int | None) -> list[int]:
-    """Item indices, at most ``max_sequences`` per category (categories from the dataset's
-    ``test_tuples`` when it has them), in dataset order."""
-    n = len(dataset)
-    if max_sequences is None:
-        return list(range(n))
-    if max_sequences < 1:
-        raise ValueError(f"max_sequences must be >= 1, got {max_sequences}")
-    tuples = getattr(dataset, "test_tuples", None)
-    cats = [t[0] if len(t) == 3 else "all" for t in tuples] if tuples else None
-    if cats is None or len(cats) != n:
-        return list(range(min(n, max_sequences)))
-    seen: dict[str, int] = {}
-    keep = []
-    for i, c in enumerate(cats):
-        if seen.get(c, 0) < max_sequences:
-            seen[c] = seen.get(c, 0) + 1
-            keep.append(i)
-    return keep
 
 
 def evaluate_predictor(
@@ -340,7 +157,7 @@ DatasetArg = str | DatasetSpec | Callable[[int], Any] | Any
 def _dataset_for(dataset_spec: DatasetArg, n: int, image_size: int | None, load_images: bool,
                  seed: int, options: dict[str, Any]) -> Any:
     if isinstance(dataset_spec, str | DatasetSpec):
-        return build_dataset(dataset_spec, n, image_size=image_size or 224,
+        return build_dataset(dataset_spec, "test", n, image_size=image_size or 224,
                              load_images=load_images, seed=seed, **options)
     if callable(dataset_spec) and not hasattr(dataset_spec, "__getitem__"):
         return dataset_spec(n)
@@ -418,7 +235,7 @@ def run_eval(
                 cache[key] = _dataset_for(dataset_spec, n, pred.image_size, pred.needs_images,
                                           seed, options)
             ds = cache[key]
-            idx = _items(ds, max_sequences)
+            idx = items_per_category(ds, max_sequences)
             log.info("eval %s N=%d on %d items", pred.name, n, len(idx))
             out = evaluate_predictor(pred, ds, n, int(num_hypotheses), seed, protos, idx)
             for sel, by_proto in out["tables"].items():

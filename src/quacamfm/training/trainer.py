@@ -2,9 +2,10 @@
 
 :class:`Trainer` builds everything from a :class:`~quacamfm.training.config.TrainConfig`:
 
-* the dataset (:class:`~quacamfm.data.co3d.Co3dDataset`; a synthetic dataset uses the same
-  loader), batched by :class:`~quacamfm.data.sampling.VariableNBatchSampler` (N drawn per
-  batch, sharded by rank) and collated by :func:`~quacamfm.data.collate.collate_poses`;
+* the training split from :func:`~quacamfm.data.datasets.build_dataset` (a
+  :class:`~quacamfm.data.co3d.Co3dDataset`; a synthetic dataset uses the same loader), batched
+  by :class:`~quacamfm.data.sampling.VariableNBatchSampler` (N drawn per batch, sharded by
+  rank) and collated by :func:`~quacamfm.data.collate.collate_poses`;
 * with ``cache_features`` (frozen backbone only) the backbone's features are computed once
   (rank 0, :func:`~quacamfm.models.feature_cache.build_feature_cache` over the deterministic
   crop) and the transformer trains on :class:`~quacamfm.models.feature_cache.CachedFeatureDataset`;
@@ -43,6 +44,7 @@ from torch import nn
 from torch.utils.data import DataLoader
 
 from quacamfm.data.collate import collate_poses
+from quacamfm.data.datasets import DatasetSpec, build_dataset
 from quacamfm.data.sampling import VariableNBatchSampler
 
 from .checkpoint import (
@@ -65,8 +67,8 @@ __all__ = [
     "TrainResult",
     "amp_dtype",
     "autocast_context",
-    "build_dataset",
     "build_optimizer",
+    "build_train_dataset",
     "flow_generator_seed",
     "train",
 ]
@@ -97,43 +99,26 @@ def _default_model_factory(mcfg, build_backbone: bool = True, feat_dim: int | No
     return build_model(mcfg, build_backbone=build_backbone, feat_dim=feat_dim)
 
 
-def _synthetic_categories(root: Path) -> list[str]:
-    from quacamfm.data.synthetic.shapes import SEEN_CATEGORIES
-
-    present = [c for c in SEEN_CATEGORIES
-               if (root / c).is_dir() or (root / f"{c}_train.jgz").is_file()]
-    if not present:
-        raise FileNotFoundError(
-            f"no synthetic seen categories {list(SEEN_CATEGORIES)} under {root} "
-            "(generate one with `quacamfm synth OUT --preset tiny`)"
-        )
-    return present
-
-
-def build_dataset(cfg: TrainConfig, load_images: bool = True) -> Any:
-    """The training split of ``cfg.data`` (images at ``cfg.model.image_size``)."""
-    from quacamfm.data.co3d import Co3dDataset
-
+def build_train_dataset(cfg: TrainConfig, load_images: bool = True) -> Any:
+    """The training split of ``cfg.data`` (images at ``cfg.model.image_size``), built by
+    :func:`quacamfm.data.datasets.build_dataset` (which also names its synthetic categories)."""
     d = cfg.data
     if not d.root:
         raise ValueError("data.root is empty: pass --data ROOT (a CO3D-layout directory)")
     root = Path(d.root)
     if not root.is_dir():
         raise FileNotFoundError(f"dataset root not found: {root}")
-    cats = d.categories
-    if cats is None and d.kind == "synthetic":
-        cats = _synthetic_categories(root)
-    return Co3dDataset(
-        root,
-        categories=cats,
-        split="train",
-        subset=d.subset,
-        num_frames=tuple(d.n_range),
+    cats = None if d.categories is None else tuple(d.categories)
+    return build_dataset(
+        DatasetSpec(d.kind, root, cats),
+        "train",
+        tuple(d.n_range),
         image_size=cfg.model.image_size,
-        crop=d.crop,
-        augment=d.augment and load_images,
         load_images=load_images,
         seed=cfg.seed,
+        subset=d.subset,
+        crop=d.crop,
+        augment=d.augment and load_images,
         min_frames=d.min_frames,
     )
 
@@ -264,7 +249,7 @@ class Trainer:
         # -- data (and the frozen-feature cache)
         feat_dim = None
         if dataset is None:
-            base = build_dataset(cfg, load_images=not cfg.cache_features)
+            base = build_train_dataset(cfg, load_images=not cfg.cache_features)
             if cfg.cache_features:
                 dataset, feat_dim = self._cached(base)
             else:
