@@ -45,7 +45,7 @@ def spread_error_study(
     if num_hypotheses < 2:
         raise ValueError(f"the spread needs num_hypotheses >= 2, got {num_hypotheses}")
     pred = build_predictor(method, device=device, steps=steps)
-    ds = build_dataset(dataset, num_frames, image_size=pred.image_size or 224,
+    ds = build_dataset(dataset, "test", num_frames, image_size=pred.image_size or 224,
                        load_images=pred.needs_images, seed=seed)
     spec = parse_dataset_spec(dataset)
     symmetric: list[str] = []
