@@ -46,8 +46,8 @@ done
 quacamfm eval --method "QuacamFM-guided=quacamfm-guided:$RUNS/cpu_slerp" \
   --method "QuacamFM=quacamfm:$RUNS/cpu_slerp" --data "synthetic:$DATA:seen" --frames 10 \
   --max-sequences 2 --out "$OUT/seen_n10_guided"
-python -m quacamfm.baselines.uncertainty --method "quacamfm:$RUNS/cpu_slerp" \
-  --dataset "synthetic:$DATA:all" --frames 10 --k 8 --max-sequences 4 --json "$OUT/uncertainty.json"
+quacamfm spread --method "quacamfm:$RUNS/cpu_slerp" \
+  --data "synthetic:$DATA:all" --frames 10 --hypotheses 8 --max-sequences 4 --json "$OUT/uncertainty.json"
 
 # 4. speed: inference, and training throughput (cpu preset as it stands / float32 / float32 with
 #    the for-loop AdamW, interleaved rounds; paper preset; 1- vs 2-process DDP)

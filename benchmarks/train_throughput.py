@@ -49,7 +49,7 @@ def bench_preset(name: str, steps: int, b: int, n: int, amp: str | None = None,
                  fused: bool = True) -> float:
     """Median step time of preset ``name`` (its own ``optim.amp`` unless ``amp`` is given; the
     library's fused AdamW unless ``fused=False``)."""
-    from quacamfm.models.methods import build_model
+    from quacamfm.methods import build_model
     from quacamfm.training.presets import get_preset
     from quacamfm.training.trainer import amp_dtype, autocast_context, build_optimizer
 

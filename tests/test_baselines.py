@@ -7,15 +7,15 @@ import numpy as np
 import pytest
 import torch
 
-from quacamfm.baselines import QuacamfmLerpModel
-from quacamfm.baselines.diffusion import DiffusionModel, linear_beta_schedule
-from quacamfm.baselines.posereg import PoseRegModel, rot6d_to_rotmat
-from quacamfm.data.datasets import build_dataset
-from quacamfm.evaluation.predictors import PREDICTORS, build_predictor
-from quacamfm.evaluation.runner import run_eval
-from quacamfm.geometry.quaternion import quat_to_rotmat
 from quacamfm.configs.model import ModelConfig
-from quacamfm.models.methods import METHODS, build_model
+from quacamfm.data.datasets import build_dataset
+from quacamfm.evaluation.runner import run_eval
+from quacamfm.flow import NORMALIZED
+from quacamfm.geometry.quaternion import quat_to_rotmat
+from quacamfm.methods import CATALOG, build_model, build_predictor, method_of_config
+from quacamfm.models.diffusion import DiffusionModel, linear_beta_schedule
+from quacamfm.models.pose_flow import PoseFlowModel
+from quacamfm.models.posereg import PoseRegModel, rot6d_to_rotmat
 from quacamfm.training import Trainer, apply_overrides, get_preset, load_checkpoint
 
 
@@ -42,11 +42,14 @@ def _check_poses(R, t):
     assert torch.isfinite(t).all()
 
 
-def test_registries():
-    assert METHODS["posereg"] is PoseRegModel and METHODS["diffusion"] is DiffusionModel
-    assert METHODS["quacamfm-lerp"] is QuacamfmLerpModel
-    for name in ("posereg", "diffusion", "colmap", "quacamfm-guided", "quacamfm-lerp", "medoid"):
-        assert name in PREDICTORS
+def test_catalog_entries():
+    assert CATALOG["posereg"].model is PoseRegModel and CATALOG["diffusion"].model is DiffusionModel
+    # one identity: QuacamFM-lerp is the QuacamFM model with the lerp path
+    assert CATALOG["quacamfm-lerp"].model is PoseFlowModel
+    assert CATALOG["quacamfm-lerp"].config["rotation_path"] == "lerp"
+    for name in ("posereg", "diffusion", "colmap", "quacamfm-guided", "quacamfm-lerp", "medoid",
+                 "consensus", "oracle", "random", "quacamfm"):
+        assert name in CATALOG
     with pytest.raises(ValueError, match="needs a checkpoint"):
         build_predictor("posereg")
     with pytest.raises(FileNotFoundError):
@@ -55,14 +58,15 @@ def test_registries():
                                 backbone_weights="random", d_model=16, num_heads=2, ffn_dim=32,
                                 num_layers=1, image_size=32, feature_grid=1,
                                 feature_scales=(1.0,)), build_backbone=False)
-    assert m.cfg.rotation_path == "lerp" and m.path.manifold == "normalized"
+    assert m.cfg.rotation_path == "lerp" and m.path.manifold is NORMALIZED
+    assert (m.cfg.method, method_of_config(m.cfg)) == ("quacamfm", "quacamfm-lerp")
 
 
 @pytest.mark.parametrize("method", ["posereg", "diffusion", "quacamfm-lerp"])
 def test_baseline_trains_tiny_and_evaluates(method, synth_root, cache_dir, tmp_path):
     run = _train(method, synth_root, cache_dir, tmp_path / method)
     model, cfg = load_checkpoint(run, build_backbone=False)
-    assert isinstance(model, METHODS[method]) and cfg.model.method == method
+    assert isinstance(model, CATALOG[method].model) and method_of_config(cfg.model) == method
     feats = torch.randn(2, 3, model.feat_dim)
     g = torch.Generator().manual_seed(0)
     out = model.sample(feats, 3, g, steps=None if method != "quacamfm-lerp" else 5)
@@ -99,7 +103,6 @@ def test_baseline_trains_tiny_and_evaluates(method, synth_root, cache_dir, tmp_p
 
 def test_cli_train_method_names(synth_root, cache_dir, tmp_path, capsys):
     from quacamfm.cli.main import main as cli_main
-    from quacamfm.predict import load_method
     from quacamfm.training import load_config
 
     for method in ("quacamfm-lerp", "posereg"):
@@ -113,9 +116,13 @@ def test_cli_train_method_names(synth_root, cache_dir, tmp_path, capsys):
         else:
             assert cfg.model.method == "posereg"
         pred = build_predictor(f"{method}:{out}")
-        assert pred.config["method"] in (method, "quacamfm")
-        model = load_method(method, out)[0]
-        assert isinstance(model, METHODS["quacamfm" if method == "quacamfm-lerp" else method])
+        assert pred.config["method"] == method  # one identity, in the API and the CLI alike
+        model, cfg = load_checkpoint(out)
+        assert isinstance(model, CATALOG[method].model)
+        assert method_of_config(cfg.model) == method
+        other = "posereg" if method == "quacamfm-lerp" else "quacamfm-lerp"
+        with pytest.raises(ValueError, match=f"holds a '{method}' model"):
+            build_predictor(f"{other}:{out}")
     capsys.readouterr()
 
 

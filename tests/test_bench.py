@@ -9,7 +9,7 @@ import torch
 
 from quacamfm.cli.main import main
 from quacamfm.evaluation.bench import bench_paper_table, bench_table, run_bench, write_bench
-from quacamfm.evaluation.predictors import QuacamfmPredictor
+from quacamfm.inference.model_predictor import ModelPredictor
 
 ROW_KEYS = {"method", "num_frames", "num_hypotheses", "steps", "repeats", "device", "wall_s",
             "backbone_s", "flow_s", "predict_total_s", "per_step_ms", "floor_backbone_s",
@@ -34,7 +34,7 @@ def tiny_predictor():
                       feature_scales=(1.0,), image_size=32, d_model=32, num_layers=1,
                       num_heads=2, ffn_dim=64)
     torch.manual_seed(0)
-    return QuacamfmPredictor(PoseFlowModel(cfg), steps=4, name="tiny")
+    return ModelPredictor(PoseFlowModel(cfg), steps=4, name="tiny")
 
 
 def test_bench_rows_are_complete_and_consistent(tiny_predictor):

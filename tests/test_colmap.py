@@ -9,8 +9,8 @@ import torch
 pytest.importorskip("pycolmap")
 cv2 = pytest.importorskip("cv2")
 
-from quacamfm.baselines.colmap import ColmapPredictor, resolve_frame_paths, run_colmap  # noqa: E402
 from quacamfm.evaluation.metrics import accuracy, pairwise_errors  # noqa: E402
+from quacamfm.methods.colmap import ColmapPredictor, resolve_frame_paths, run_colmap  # noqa: E402
 
 
 def _look_at(eye, target):

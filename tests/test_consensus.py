@@ -8,8 +8,8 @@ import pytest
 import torch
 from scipy.spatial.transform import Rotation
 
-from quacamfm.baselines.consensus import consensus_pose, consensus_prediction
 from quacamfm.evaluation.metrics import pairwise_errors
+from quacamfm.inference.consensus import consensus_pose, consensus_prediction
 
 
 def _rots(seed, n):
@@ -144,7 +144,7 @@ def test_bad_input_is_refused():
 
 
 def test_consensus_prediction_puts_consensus_first_and_keeps_k():
-    from quacamfm.evaluation.predictors import Prediction
+    from quacamfm.inference.predictor import Prediction
 
     R, t = _scene(n=6, seed=11)
     Rk, tk = _noisy(R, t, K=5, rot_deg=6.0, trans_sigma=0.1, seed=12)
@@ -160,7 +160,7 @@ def test_consensus_prediction_puts_consensus_first_and_keeps_k():
 
 
 def test_consensus_predictor_on_the_oracle_scores_ground_truth():
-    from quacamfm.evaluation.predictors import build_predictor
+    from quacamfm.methods import build_predictor
 
     R, t = _scene(n=5, seed=13)
     item = {"R_cam_from_world": R.float(), "t_cam_from_world": t.float()}

@@ -16,15 +16,6 @@ from quacamfm.cli.main import main
 from quacamfm.data.datasets import parse_dataset_spec
 from quacamfm.data.synthetic.generate import generate_dataset
 from quacamfm.evaluation import metrics
-from quacamfm.evaluation.predictors import (
-    PREDICTORS,
-    OraclePredictor,
-    Prediction,
-    Predictor,
-    build_predictor,
-    parse_method_spec,
-    register_predictor,
-)
 from quacamfm.evaluation.report import load_results, merge_results
 from quacamfm.evaluation.runner import (
     parse_frames,
@@ -32,6 +23,9 @@ from quacamfm.evaluation.runner import (
     select_best_hypothesis,
 )
 from quacamfm.evaluation.sweeps import expand_sweep, parse_sweep, run_sweep
+from quacamfm.inference.predictor import Prediction, Predictor
+from quacamfm.methods import CATALOG, MethodSpec, build_predictor, parse_method_spec
+from quacamfm.methods.reference import OraclePredictor
 
 PD_KEYS = ["RRA@5", "RRA@15", "RRA@30", "RTA@5", "RTA@15", "RTA@30", "AUC@30"]
 RP_KEYS = ["RotAcc@15", "CamCentreAcc@0.1"]
@@ -263,16 +257,18 @@ def test_frames_sweep_and_parsing(synth):
     assert [p.name for p in sweep] == ["oracle"]  # no steps to sweep
 
 
-def test_register_predictor_one_liner():
-    @register_predictor("unit_test_oracle")
+def test_a_new_method_is_one_catalog_entry(monkeypatch):
     class _Mine(OraclePredictor):
         pass
 
-    try:
-        p = build_predictor("unit_test_oracle")
-        assert isinstance(p, _Mine) and p.name == "unit_test_oracle"
-    finally:
-        PREDICTORS.pop("unit_test_oracle")
+    spec = MethodSpec(name="unit_test_oracle", description="a test method",
+                      build=lambda ctx: _Mine(ctx.device))
+    monkeypatch.setitem(CATALOG, spec.name, spec)
+    p = build_predictor("unit_test_oracle")
+    assert isinstance(p, _Mine) and p.name == "unit_test_oracle"
+    assert isinstance(build_predictor("consensus:unit_test_oracle").inner, _Mine)
+    with pytest.raises(ValueError, match="takes no argument"):
+        build_predictor("unit_test_oracle:x")
 
 
 # ---------------------------------------------------------------- errors

@@ -9,18 +9,17 @@ import pytest
 import torch
 from scipy.spatial.transform import Rotation
 
-from quacamfm.baselines.guidance import (
-    GuidanceConfig,
-    MatchSet,
-    guided_integrate,
-    intrinsics_matrices,
-    robust_sampson_loss,
-    sampson_errors,
-    sift_matches,
-)
 from quacamfm.flow import PosePrior, integrate
+from quacamfm.geometry.epipolar import MatchSet, intrinsics_matrices, sampson_errors
 from quacamfm.geometry.quaternion import quat_inv, quat_log, quat_mul, rotmat_to_quat
+from quacamfm.inference.guidance import EpipolarGuidance, GuidanceConfig, robust_sampson_loss
+from quacamfm.matching.opencv_sift import sift_matches
 
+
+def guided_integrate(vel, q0, tau0, K, ms, cfg, steps):
+    """The guided flow as the sampler runs it: the field wrapped, then integrated."""
+    guide = EpipolarGuidance(K, ms, cfg, steps=steps)
+    return integrate(guide(vel), q0, tau0, steps=steps), guide.info
 
 def _two_view(rng, n_pts=60, rot_deg=20.0, noise_px=0.0):
     R0 = np.eye(3)
@@ -160,7 +159,7 @@ def test_sift_matches_on_shifted_texture():
     a, b = tex[20:148, 20:148], tex[26:154, 17:145]  # b(x) = a(x + (-3, 6))
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        ms = sift_matches([a, b], GuidanceConfig(ransac=False))
+        ms = sift_matches([a, b], GuidanceConfig(ransac=False).sift())
     assert ms.num_pairs == 1
     d = (ms.x_j - ms.x_i)[0][ms.mask[0]]
     med = d.median(dim=0).values

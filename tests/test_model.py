@@ -7,10 +7,12 @@ import pytest
 import torch
 from scipy.spatial.transform import Rotation
 
-from quacamfm.geometry.quaternion import rotmat_to_quat
 from quacamfm.configs.model import ModelConfig, field_help
-from quacamfm.models.methods import METHODS, build_model, register_method
-from quacamfm.models.pose_flow import PoseFlowModel, SampleOutput, recanonicalize
+from quacamfm.flow import SPHERE
+from quacamfm.geometry.quaternion import rotmat_to_quat
+from quacamfm.methods import CATALOG, build_model, method_of_config
+from quacamfm.models.base import SampleOutput, recanonicalize
+from quacamfm.models.pose_flow import PoseFlowModel
 from quacamfm.models.velocity import FrameTokenTransformer
 
 torch.set_num_threads(1)
@@ -81,14 +83,14 @@ def test_config_roundtrip_strict_and_validated():
     assert (c.loss_w_omega, c.loss_w_taudot, c.loss_w_rot, c.loss_w_trans) == (1.0, 1.0, 0.1, 2.0)
 
 
-def test_registry():
-    assert METHODS["quacamfm"] is PoseFlowModel
+def test_catalog_builds_the_model_of_a_config():
+    assert CATALOG["quacamfm"].model is PoseFlowModel
     m = build_model(tiny_cfg(), build_backbone=False, feat_dim=D)
     assert isinstance(m, PoseFlowModel) and m.backbone is None
+    assert method_of_config(tiny_cfg()) == "quacamfm"
+    assert method_of_config(tiny_cfg(rotation_path="lerp")) == "quacamfm-lerp"
     with pytest.raises(ValueError, match="nosuch"):
         build_model(tiny_cfg(method="nosuch"), build_backbone=False, feat_dim=D)
-    with pytest.raises(ValueError, match="already registered"):
-        register_method("quacamfm", FrameTokenTransformer)
 
 
 # ----------------------------------------------------------------------------- velocity field
@@ -192,7 +194,7 @@ def _oracle(m: PoseFlowModel):
         tau1 = feats[..., 9:]
         q1 = torch.from_numpy(Rotation.from_matrix(R1.reshape(-1, 3, 3)).as_quat())
         q1 = q1.reshape(B, N, 4).float()  # scipy is XYZW too
-        if m.path.manifold == "sphere":
+        if m.path.manifold is SPHERE:
             qt = Rotation.from_quat(q_t.reshape(-1, 4).double().numpy())
             rel = (qt.inv() * Rotation.from_quat(q1.reshape(-1, 4).double().numpy())).as_rotvec()
             v_r = torch.from_numpy(rel).float().reshape(B, N, 3) / (1 - t)

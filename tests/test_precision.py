@@ -14,8 +14,8 @@ import torch
 from scipy.spatial.transform import Rotation
 
 from quacamfm.configs.model import ModelConfig
-from quacamfm.models.methods import build_model
-from quacamfm.models.pose_flow import geometry_precision, recanonicalize
+from quacamfm.methods import build_model
+from quacamfm.models.base import geometry_precision, recanonicalize
 from quacamfm.training import Trainer, apply_overrides, get_preset
 from quacamfm.training.trainer import build_optimizer
 

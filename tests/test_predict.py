@@ -299,7 +299,7 @@ def test_diffusion_trajectory_thinned_in_viewer(folder, ckpt, tmp_path):
 
 
 def test_k_hypotheses_export_their_consensus_or_medoid(export, folder, ckpt, tmp_path):
-    from quacamfm.baselines.consensus import consensus_pose
+    from quacamfm.inference.consensus import consensus_pose
 
     res, out = export  # K = 3, default aggregate
     run = res.runs[0]

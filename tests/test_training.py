@@ -11,7 +11,7 @@ import pytest
 import torch
 
 from quacamfm.cli.main import main as cli_main
-from quacamfm.models.methods import build_model
+from quacamfm.methods import build_model
 from quacamfm.training import (
     NonFiniteLossError,
     TrainConfig,

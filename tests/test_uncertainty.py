@@ -7,7 +7,7 @@ import pytest
 import torch
 from scipy.spatial.transform import Rotation
 
-from quacamfm.baselines.uncertainty import (
+from quacamfm.inference.uncertainty import (
     hypothesis_distances,
     hypothesis_uncertainty,
     medoid_prediction,
@@ -79,7 +79,7 @@ def test_single_hypothesis_and_bad_shapes():
 
 
 def test_per_camera_error_and_medoid_prediction_reorders():
-    from quacamfm.evaluation.predictors import Prediction
+    from quacamfm.inference.predictor import Prediction
 
     R_gt = _rots(7, 3)
     R_bad = R_gt.clone()
@@ -97,7 +97,7 @@ def test_per_camera_error_and_medoid_prediction_reorders():
 
 
 def test_medoid_predictor_wraps_another_method():
-    from quacamfm.evaluation.predictors import build_predictor
+    from quacamfm.methods import build_predictor
 
     R = _rots(21, 4)
     t = torch.randn(4, 3, generator=torch.Generator().manual_seed(0), dtype=torch.float64)

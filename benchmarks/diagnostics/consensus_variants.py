@@ -6,7 +6,7 @@ steps, the harness' per-item seeds. Variants: ``first``, ``medoid`` (the library
 ``mean_all`` / ``mean_trim2`` / ``mean_trim1.5`` (every hypothesis aligned onto the medoid --
 world rotation from the rotations, then a similarity on the camera centres, fitted separately
 with Umeyama -- and averaged; trimmed: only hypotheses within 2 / 1.5 x the median distance to
-the medoid). The library's :func:`quacamfm.baselines.consensus.consensus_pose` is the 1.5 rule
+the medoid). The library's :func:`quacamfm.inference.consensus.consensus_pose` is the 1.5 rule
 with the centres' scale and offset fitted given the world rotation (one alignment for both).
 """
 import sys
@@ -15,10 +15,10 @@ import time
 import roma
 import torch
 
-from quacamfm.baselines.uncertainty import _rel_angle, hypothesis_uncertainty, relative_rotations
+from quacamfm.inference.uncertainty import _rel_angle, hypothesis_uncertainty, relative_rotations
 from quacamfm.data.datasets import build_dataset, items_per_category
 from quacamfm.evaluation.metrics import umeyama
-from quacamfm.evaluation.predictors import build_predictor
+from quacamfm.methods import build_predictor
 from quacamfm.evaluation.protocols import aggregate, evaluate_sample
 from quacamfm.evaluation.runner import sample_seed
 

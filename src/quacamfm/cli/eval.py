@@ -29,8 +29,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("report", nargs="*", metavar="report OUT",
                    help="'report' followed by folders / metrics.json files to merge")
     p.add_argument("--method", action="append", default=[], metavar="[LABEL=]NAME[:ARG]",
-                   help="method to evaluate, repeatable: quacamfm:RUN_DIR, oracle, random, or a "
-                   "registered baseline; LABEL= names its table row")
+                   help="method to evaluate, repeatable: quacamfm:RUN_DIR, oracle, random, ... "
+                   "(`quacamfm methods` lists the catalog); LABEL= names its table row")
     p.add_argument("--data", metavar="SPEC", help="synthetic:ROOT[:seen|unseen|all], "
                    "co3d:ROOT[:seen|unseen|all|cat1,cat2], re10k:ROOT or photos:FOLDER")
     p.add_argument("--frames", default="10", help="N, A:B (inclusive) or N1,N2,... (default 10; "

@@ -24,6 +24,8 @@ SUBCOMMANDS: dict[str, str] = {
     "predict": "predict",
     "demo": "demo",
     "export": "export",
+    "methods": "methods",
+    "spread": "spread",
 }
 
 

@@ -55,8 +55,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 def resolve_config(args: argparse.Namespace):
     """The TrainConfig of the command line (preset or saved config, then the overrides)."""
-    from quacamfm.training.checkpoint import CONFIG_NAME
     from quacamfm.configs.train import apply_overrides, load_config
+    from quacamfm.training.checkpoint import CONFIG_NAME
     from quacamfm.training.presets import get_preset
 
     out = Path(args.out)

@@ -17,8 +17,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .model import ModelConfig
 from quacamfm.utils import atomic_write_json
+
+from .model import ModelConfig
 
 __all__ = [
     "DataConfig",

@@ -3,6 +3,7 @@
 Rotations are unit quaternions in XYZW order (scalar last); translations are 3-vectors.
 """
 
+from .manifolds import MANIFOLDS, NORMALIZED, SPHERE, RotationManifold, get_manifold
 from .paths import (
     LerpQuatPath,
     PathSample,
@@ -11,7 +12,6 @@ from .paths import (
     TranslationLerpPath,
     build_rotation_path,
 )
-from .manifolds import MANIFOLDS, NORMALIZED, SPHERE, RotationManifold, get_manifold
 from .priors import PosePrior
 from .solvers import SolverMethod, SolverResult, integrate
 

@@ -42,7 +42,8 @@ class RotationManifold:
         """Advance ``q (..., 4)`` by velocity ``v (..., velocity_dim)`` over ``dt`` (a float or a
         tensor broadcastable to ``v``)."""
         if v.shape[-1] != self.velocity_dim:
-            raise ValueError(f"{self.name} step needs a (..., {self.velocity_dim}) velocity, got "
+            kind = "angular velocity" if self.name == "sphere" else "velocity"
+            raise ValueError(f"{self.name} step needs a (..., {self.velocity_dim}) {kind}, got "
                              f"{tuple(v.shape)}")
         if self.name == "sphere":
             return quat_mul(q, quat_exp(v * dt))

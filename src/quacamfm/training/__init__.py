@@ -1,7 +1,14 @@
 """Training: typed configs and presets, the loop, checkpoints/resume, torchrun DDP, logging."""
 
+from quacamfm.configs.train import (
+    DataConfig,
+    OptimConfig,
+    TrainConfig,
+    apply_overrides,
+    load_config,
+)
+
 from .checkpoint import load_checkpoint, read_checkpoint
-from quacamfm.configs.train import DataConfig, OptimConfig, TrainConfig, apply_overrides, load_config
 from .presets import PRESETS, get_preset
 from .trainer import NonFiniteLossError, Trainer, TrainResult, train
 

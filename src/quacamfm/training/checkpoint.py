@@ -31,6 +31,7 @@ from quacamfm.models.checkpoint import (
     CHECKPOINT_NAME,
     CONFIG_NAME,
     FORMAT,
+    REQUIRED_KEYS,
     VERSION,
     check_model_config,
     read_checkpoint,
@@ -91,7 +92,7 @@ def save_checkpoint(path: str | os.PathLike, state: dict[str, Any], cfg: TrainCo
     """Write ``state`` (see the module docstring) atomically, and ``config.json`` beside it."""
     path = Path(path)
     full = {"format": FORMAT, "version": VERSION, "config": cfg.to_dict(), **state}
-    missing = [k for k in _REQUIRED if k not in full]
+    missing = [k for k in REQUIRED_KEYS if k not in full]
     if missing:
         raise ValueError(f"checkpoint state for {path} lacks {missing}")
     save_config(cfg, path.parent / CONFIG_NAME)

@@ -19,7 +19,6 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from quacamfm.configs.model import ModelConfig
-
 from quacamfm.configs.train import DataConfig, OptimConfig, TrainConfig
 
 __all__ = ["PRESETS", "get_preset"]
