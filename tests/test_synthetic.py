@@ -340,7 +340,8 @@ def test_refuses_non_empty_output_and_overwrite_replaces(tmp_path: Path):
         generate_dataset(out, progress=False, **SMALL_ARGS)
     assert sorted(p.name for p in out.iterdir()) == ["keep.txt"]
     generate_dataset(out, progress=False, overwrite=True, **SMALL_ARGS)
-    assert not (out / "keep.txt").exists() and (out / "synth_meta.json").exists()
+    # the user's file is kept: --overwrite replaces only what an earlier synth wrote
+    assert (out / "keep.txt").read_text() == "precious" and (out / "synth_meta.json").exists()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["ds"]
     (tmp_path / "file").write_text("x")
     with pytest.raises(ValueError, match="not a directory"):

@@ -294,11 +294,19 @@ def test_cli_train_and_resume(synth_root, cache_dir, tmp_path, capsys):
     # resume to a longer schedule with the saved config
     assert cli_main(["train", "--out", str(out), "--resume", "--steps", "4"]) == 0
     assert read_checkpoint(out)["step"] == 4
-    # resuming with another architecture is refused with the file named
+    # resuming with a changed config is refused, naming the saved config and the field
+    before = (out / "config.json").read_bytes()
     rc = cli_main(["train", "--out", str(out), "--resume", "--steps", "5",
                    "--set", "model.num_layers=2"])
     assert rc == 2
+    err = capsys.readouterr().err
+    assert "config.json" in err and "model.num_layers: 1 -> 2" in err
+    # even when the change is allowed, another architecture is refused naming the checkpoint
+    rc = cli_main(["train", "--out", str(out), "--resume", "--steps", "5",
+                   "--set", "model.num_layers=2", "--allow-config-change"])
+    assert rc == 2
     assert "checkpoint.pt" in capsys.readouterr().err
+    assert (out / "config.json").read_bytes() == before
     assert cli_main(["train", "--out", str(tmp_path / "none"), "--resume"]) == 2
 
 
@@ -329,7 +337,7 @@ def test_export_inference_checkpoint(synth_root, cache_dir, tmp_path, capsys):
     dst = tmp_path / "emb" / "m.pt"
     assert "wrote" in capsys.readouterr().out
     assert dst.stat().st_size < src.stat().st_size / 2  # no optimiser state, float16
-    assert load_config(tmp_path / "emb" / "config.json") == cfg
+    assert not (tmp_path / "emb" / "config.json").exists()  # one self-contained file
     ref, _ = load_checkpoint(src)
     exp, cfg2 = load_checkpoint(dst)
     assert cfg2 == cfg

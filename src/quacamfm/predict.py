@@ -2,9 +2,12 @@
 
 :func:`predict_folder` reads any folder of photos with
 :class:`~quacamfm.data.photos.PhotoFolder`, runs one or more trained models (K hypotheses each,
-the flow recorded), and writes, **atomically** (everything goes into a temporary directory
-beside ``OUT`` that replaces ``OUT`` only once complete, so an interrupted or failed run leaves
-no half-written export and an earlier ``OUT`` untouched)::
+the flow recorded), and writes, **safely** (everything goes into a temporary directory that
+is published into ``OUT`` only once complete, :func:`quacamfm.outputs.staged_output`: an
+interrupted or failed run leaves no half-written export and an earlier ``OUT`` untouched; a
+file in ``OUT`` is replaced only if an earlier export wrote it, every other file stays, and an
+``OUT`` that is, contains or lies inside an input (the photos, their ground truth, the
+checkpoint) is refused)::
 
     OUT/cameras.json        project JSON (quacamfm-cameras v1; conventions stated inside),
                             with per-camera uncertainty_deg when K > 1
@@ -40,6 +43,8 @@ from typing import Any
 
 import torch
 
+from quacamfm.outputs import check_output_dir, list_files, relax_permissions, staged_output
+
 __all__ = [
     "ASSETS_DIR",
     "DEFAULT_CHECKPOINT",
@@ -64,6 +69,9 @@ DEFAULT_CHECKPOINT = "quacamfm_cpu.pt"
 METHOD_NAMES = ("quacamfm", "quacamfm-lerp")
 SOLVERS = ("euler", "heun", "midpoint")
 _EXPORT_MARKERS = ("cameras.json", "prediction.json")
+#: files every export writes (checked against foreign files before any work)
+_EXPORT_FILES = ("cameras.json", "colmap/cameras.txt", "colmap/images.txt",
+                 "colmap/points3D.txt", "transforms.json", "viewer.html", "prediction.json")
 
 
 def default_checkpoint(assets_dir: str | Path | None = None) -> Path:
@@ -209,14 +217,30 @@ class PredictResult:
     time_s: float
 
 
-def _check_out(out: Path, overwrite: bool) -> None:
-    if out.exists():
-        if not out.is_dir():
-            raise ValueError(f"output path {out} exists and is not a directory")
-        entries = [p for p in out.iterdir()]
-        if entries and not overwrite and not all((out / m).is_file() for m in _EXPORT_MARKERS):
-            raise ValueError(f"output directory {out} is not empty and is not an earlier "
-                             "`quacamfm predict` export; pass --overwrite to replace it")
+def owned_files(out: Path) -> list[str] | None:
+    """Relative paths of the files an earlier export in ``out`` wrote (from its
+    ``prediction.json``); ``None`` when ``out`` holds no earlier export."""
+    if not all((out / m).is_file() for m in _EXPORT_MARKERS):
+        return None
+    try:
+        facts = json.loads((out / "prediction.json").read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        return None
+    if not isinstance(facts, dict):
+        return None
+    if isinstance(facts.get("written"), list):
+        return [str(f) for f in facts["written"]]
+    files = [str(f) for f in facts.get("files", [])]  # exports written before "written"
+    return ([f for f in files if not f.endswith("/")]
+            + [f"{d}{n}" for d in files if d.endswith("/")
+               for n in ("cameras.txt", "images.txt", "points3D.txt")])
+
+
+def _check_out(out: Path, overwrite: bool, inputs) -> list[str] | None:
+    owned = owned_files(out) if out.is_dir() else None
+    check_output_dir(out, inputs=inputs, owned=owned, names=_EXPORT_FILES, overwrite=overwrite,
+                     what="`quacamfm predict` export")
+    return owned
 
 
 def _sample(model, feats, k, gen, steps, solver):
@@ -282,15 +306,7 @@ def _folder_label(folder: Path) -> str:
     return f"{folder.parent.name}/{folder.name}" if folder.name == "images" else folder.name
 
 
-def _relax_permissions(root: Path) -> None:
-    """Temporary files and folders are created private (0600/0700); exports are ordinary
-    files: make them readable like any file written with the process umask."""
-    umask = os.umask(0)
-    os.umask(umask)
-    for dirpath, _dirs, fnames in os.walk(root):
-        os.chmod(dirpath, 0o777 & ~umask)
-        for f in fnames:
-            os.chmod(os.path.join(dirpath, f), 0o666 & ~umask)
+_relax_permissions = relax_permissions  # the name demo.py imports
 
 
 def _thin(run: MethodRun, max_states: int = 61) -> dict[str, torch.Tensor]:
@@ -332,7 +348,9 @@ def predict_folder(
 
     Args:
         photos: folder of photos (see :class:`~quacamfm.data.photos.PhotoFolder`).
-        out: export folder (must be absent, empty or an earlier export unless ``overwrite``).
+        out: export folder: absent, empty or an earlier export (``overwrite``: any folder;
+            its files that no earlier export wrote are kept and never replaced). Refused when
+            it is, contains or lies inside the photo folder, its ground truth or a checkpoint.
         checkpoint: run directory or checkpoint file; default the embedded one.
         methods: by default the method the checkpoint holds; each ``NAME`` (uses
             ``checkpoint``) or ``NAME=CHECKPOINT``; ``NAME`` is ``quacamfm``, ``quacamfm-lerp``
@@ -353,7 +371,7 @@ def predict_folder(
     from quacamfm.data.photos import PhotoFolder
     from quacamfm.io import NamedCameras, write_cameras
     from quacamfm.io.named import cameras_from_arrays
-    from quacamfm.utils import atomic_dir, atomic_write_json
+    from quacamfm.utils import atomic_write_json
 
     t_start = time.perf_counter()
     photos, out = Path(photos), Path(out)
@@ -369,10 +387,10 @@ def predict_folder(
         raise ValueError(f"--device {device}: CUDA is not available on this machine")
     if str(device) != "cpu" and not str(device).startswith("cuda"):
         raise ValueError(f"--device must be 'cpu' or 'cuda[:i]', got {device!r}")
-    if not photos.is_dir():
-        raise FileNotFoundError(f"photo folder not found: {photos}")
-    _check_out(out, overwrite)
+    probe = PhotoFolder(photos, image_size=1, max_side=max_side, focal_guess=focal_guess)
     specs = [parse_method(s, checkpoint) for s in (methods or ["auto"])]
+    owned = _check_out(out, overwrite, [probe.folder, probe.gt_source, photos]
+                       + [ck for _, ck in specs])
 
     bar = tqdm(total=len(specs) * 2 + 2, desc="predict", unit="stage", disable=not progress)
     loaded = []
@@ -391,7 +409,7 @@ def predict_folder(
         size = int(model.cfg.image_size)
         if size not in items:
             folders[size] = PhotoFolder(photos, image_size=size, max_side=max(max_side, size),
-                                        focal_guess=focal_guess)
+                                        focal_guess=focal_guess, allow_partial_gt=True)
             items[size] = folders[size][0]
     bar.update(1)
     runs: list[MethodRun] = []
@@ -416,13 +434,14 @@ def predict_folder(
     named = NamedCameras(names, cameras_from_arrays(main.R_export, main.t_export,
                                                     focal, principal, ohw),
                          uncertainty_deg=unc)
-    gt_named = None
+    gt_named = folder.partial_ground_truth  # ground truth of some photos only: scores those
     score = None
     if "R_cam_from_world" in first:
-        from quacamfm.evaluation.score import score_named
-
         gt_named = NamedCameras(names, cameras_from_arrays(
             first["R_cam_from_world"], first["t_cam_from_world"], focal, principal, ohw))
+    if gt_named is not None:
+        from quacamfm.evaluation.score import score_named
+
         score = {"gt_source": str(folder.gt_source), "primary": main.label,
                  "hypotheses": k, "selection": main.selection,
                  "methods": {}}
@@ -434,7 +453,7 @@ def predict_folder(
 
     bar.set_postfix_str("export")
     files = []
-    with atomic_dir(out) as tmp:
+    with staged_output(out, owned or ()) as tmp:
         write_cameras(tmp / "cameras.json", named, fmt="json")
         _finalize_cameras_json(tmp / "cameras.json", {
             "prediction": {
@@ -466,15 +485,17 @@ def predict_folder(
         label = _folder_label(folder.folder)
         notes = [f"{n} photos of {label}.", f"K = {k} hypotheses, {steps} {solver} "
                  "steps; t = 0 is the prior, t = 1 the prediction (camera 0 = reference)."]
+        gt_pose = None if gt_named is None or len(gt_named) != n else (
+            gt_named.cameras.R_cam_from_world, gt_named.cameras.t_cam_from_world)
         if gt_named is not None:
-            notes.append("Dashed: ground truth after a similarity alignment to the prediction.")
+            if gt_pose is not None:
+                notes.append("Dashed: ground truth after a similarity alignment to the "
+                             "prediction.")
             for r in runs:
                 pd = score["methods"][r.label].get("posediffusion", {}).get("metrics", {})
                 if pd.get("AUC@30") is not None:
                     notes.append(f"{r.label}: RRA@15 {pd['RRA@15']:.1f}, RTA@15 "
                                  f"{pd['RTA@15']:.1f}, AUC@30 {pd['AUC@30']:.1f}.")
-        gt_pose = None if gt_named is None else (gt_named.cameras.R_cam_from_world,
-                                                 gt_named.cameras.t_cam_from_world)
         write_viewer(tmp / "viewer.html", names, {r.label: _thin(r) for r in runs},
                      focal, principal, ohw, thumbs, gt=gt_pose, uncertainty_deg=unc,
                      title=f"QuacamFM: {label}", notes=notes)
@@ -506,9 +527,9 @@ def predict_folder(
                          "selection": r.selection, "time_s": r.time_s, "config": r.config}
                         for r in runs],
             "time_total_s": total, "files": files,
+            "written": sorted([*list_files(tmp), "prediction.json"]),
         })
         files.append("prediction.json")
-        _relax_permissions(tmp)
     bar.update(1)
     bar.close()
     return PredictResult(out, names, named, runs, score, files, time.perf_counter() - t_start)

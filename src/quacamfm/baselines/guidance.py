@@ -173,8 +173,9 @@ def sift_matches(images: Any, cfg: GuidanceConfig | None = None) -> MatchSet:
 
     Returns a :class:`MatchSet` in pixel coordinates with pixel centres at ``+0.5``.
     """
-    import cv2
+    from quacamfm.extras import require
 
+    cv2 = require("cv2", "guidance", "SIFT matching (quacamfm-guided)")
     cfg = cfg or GuidanceConfig()
     grays = [_to_gray_u8(im) for im in images]
     n = len(grays)

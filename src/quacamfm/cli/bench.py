@@ -3,6 +3,10 @@
 from __future__ import annotations
 
 import argparse
+import json
+from pathlib import Path
+
+from quacamfm.outputs import check_output_dir
 
 __all__ = ["add_parser", "run"]
 
@@ -26,7 +30,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--repeats", type=int, default=5, help="timed runs per setting (default 5)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--device", default="cpu", help="torch device (default cpu)")
-    p.add_argument("--out", metavar="OUT", help="also write bench.json and bench.md there")
+    p.add_argument("--out", metavar="OUT", help="also write bench.json and bench.md into the "
+                   "folder OUT (checked before the benchmark runs; files of an earlier bench "
+                   "are replaced, other files kept)")
     p.add_argument("--debug", action="store_true", help="show tracebacks of errors")
     return p
 
@@ -36,6 +42,11 @@ def run(args: argparse.Namespace) -> int:
 
     if not args.method:
         raise ValueError("give at least one --method (e.g. --method quacamfm:RUN_DIR)")
+    if args.out:
+        out = Path(args.out)
+        owned = ["bench.json", "bench.md"] if _earlier_bench(out / "bench.json") else None
+        check_output_dir(out, owned=owned, names=["bench.json", "bench.md"], overwrite=True,
+                         what="`quacamfm bench` output")
     res = run_bench(args.method, frames=args.frames, num_hypotheses=args.hypotheses,
                     steps=args.steps, solver=args.solver, repeats=args.repeats,
                     device=args.device, seed=args.seed)
@@ -46,3 +57,11 @@ def run(args: argparse.Namespace) -> int:
         files = write_bench(res, args.out)
         print(f"\nwrote {files['bench_json']} and {files['bench_md']}")
     return 0
+
+
+def _earlier_bench(path: Path) -> bool:
+    try:
+        obj = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        return False
+    return isinstance(obj, dict) and "config" in obj and "rows" in obj

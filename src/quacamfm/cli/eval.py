@@ -12,8 +12,35 @@ Examples::
 from __future__ import annotations
 
 import argparse
+import json
+from pathlib import Path
+
+from quacamfm.outputs import check_output_dir
 
 __all__ = ["add_parser", "run"]
+
+_REPORT_FILES = ["metrics.json", "metrics.csv", "tables.md", "plots"]
+
+
+def _owned(out: Path) -> list[str] | None:
+    """The files an earlier eval wrote into ``out`` (its metrics.json), else None."""
+    try:
+        obj = json.loads((out / "metrics.json").read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        return None
+    if not (isinstance(obj, dict) and str(obj.get("format", "")).startswith("quacamfm-eval")):
+        return None
+    plots = [Path(p).name for p in (obj.get("files") or {}).get("plots", [])]
+    return _REPORT_FILES + [f"plots/{n}" for n in plots]
+
+
+def _check_out(out: str | None, inputs: list) -> None:
+    """Before any work: a writable folder, not an input, no foreign file of the report's names
+    (an earlier eval's are replaced; other files are kept)."""
+    if out:
+        p = Path(out)
+        check_output_dir(p, inputs=inputs, owned=_owned(p) if p.is_dir() else None,
+                         names=_REPORT_FILES, overwrite=True, what="`quacamfm eval` output")
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -82,6 +109,7 @@ def run(args: argparse.Namespace) -> int:
         paths = args.report[1:]
         if not paths:
             raise ValueError("'quacamfm eval report' needs at least one results folder")
+        _check_out(args.out, paths)
         merged = rep.merge_results([rep.load_results(p) for p in paths])
         files = rep.write_report(merged, args.out, plots=not args.no_plots) if args.out else None
         _print_summary(merged, files)
@@ -92,7 +120,9 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError("give the test set with --data SPEC (e.g. co3d:/data/co3d:seen)")
     if not args.out:
         raise ValueError("give an output folder with --out OUT")
-    from quacamfm.evaluation.runner import run_eval
+    from quacamfm.evaluation.runner import parse_dataset_spec, run_eval
+
+    _check_out(args.out, [parse_dataset_spec(args.data).root])
     from quacamfm.evaluation.sweeps import run_sweep
 
     opts = {} if args.min_frames is None else {"min_frames": args.min_frames}

@@ -14,7 +14,8 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
         description=export_inference_checkpoint.__doc__,
     )
     p.add_argument("run", help="run directory or checkpoint file")
-    p.add_argument("out", help="output .pt file (config.json is written beside it)")
+    p.add_argument("out", help="output .pt file: one self-contained file (the config inside "
+                   "it); an existing file is replaced only if it is an earlier export")
     p.add_argument("--float32", action="store_true", help="keep float32 weights")
     p.add_argument("--debug", action="store_true", help="show tracebacks")
     return p
@@ -22,5 +23,6 @@ def add_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 def run(args: argparse.Namespace) -> int:
     path = export_inference_checkpoint(args.run, args.out, half=not args.float32)
-    print(f"wrote {path} ({path.stat().st_size / 2**20:.1f} MiB) and {path.parent / 'config.json'}")
+    print(f"wrote {path} ({path.stat().st_size / 2**20:.1f} MiB; self-contained: its config is "
+          "inside)")
     return 0

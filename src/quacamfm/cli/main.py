@@ -54,11 +54,24 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     try:
         return int(args._run(args) or 0)
-    except (ValueError, FileNotFoundError, RuntimeError) as exc:  # user-facing errors
+    except (ValueError, OSError, RuntimeError) as exc:  # user-facing errors
         if getattr(args, "debug", False):
             raise
-        print(f"quacamfm {args.command}: error: {exc}", file=sys.stderr)
+        print(f"quacamfm {args.command}: error: {_message(exc)}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        if getattr(args, "debug", False):
+            raise
+        print(f"quacamfm {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+def _message(exc: BaseException) -> str:
+    """One line for the user; an OSError (permission denied, disk full, ...) names its file."""
+    if isinstance(exc, OSError) and not isinstance(exc, FileNotFoundError) and exc.strerror:
+        where = f": {exc.filename}" if exc.filename else ""
+        return f"{exc.strerror}{where}"
+    return str(exc)
 
 
 if __name__ == "__main__":

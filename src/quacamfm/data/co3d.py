@@ -260,6 +260,7 @@ class Co3dDataset(Dataset):
             "dropped_no_bbox": 0,
             "sequences_kept": 0,
             "frames_kept": 0,
+            "longest_sequence": 0,
         }
 
         explicit = categories is not None
@@ -385,6 +386,7 @@ class Co3dDataset(Dataset):
 
     def _filter(self, cat: str, name: str, frames: list[dict[str, Any]]) -> _Seq | None:
         self.stats["sequences_read"] += 1
+        self.stats["longest_sequence"] = max(self.stats["longest_sequence"], len(frames))
         q = frames[0].get("quality", None) if frames else None
         is_official = frames and "mask_path" in frames[0]
         if is_official and (q is None or not float(q) > self.min_quality):

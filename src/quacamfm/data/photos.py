@@ -16,7 +16,11 @@ Reading rules:
   sub-folder, that sub-folder is used.
 * A file with a photo extension that cannot be decoded raises ``ValueError`` naming it: its
   header is checked at construction, the full decode (which catches truncated JPEGs) when the
-  item is loaded. Fewer than 2 photos raises ``ValueError``.
+  item is loaded. Fewer than 2 photos raises ``ValueError``; so does a photo whose shorter side
+  is below ``MIN_PHOTO_SIDE`` pixels (no usable content), or one above Pillow's
+  decompression-bomb limit (naming the file and its size). Byte-identical photos are accepted
+  with a warning naming both files (they are the same view: their predicted poses differ only
+  by the model's error). ``path`` must be a folder (a photo file is refused, saying so).
 * Crop: centre square resized to ``image_size``. Without ground-truth intrinsics the focal
   length is guessed as ``focal_guess * max(H, W)`` with the principal point at the centre.
 * Ground truth, looked for in the photo folder and then its parent (first found wins):
@@ -25,10 +29,18 @@ Reading rules:
   array), ``transforms.json`` or a COLMAP text model (``sparse/0``, ``sparse`` or the folder
   itself), both via :func:`quacamfm.io.read_cameras` and matched by image base name. With
   ground truth the item has the canonical pose keys; without it they are absent.
+* Ground truth for only some photos (an extra photo beside ``gt_cameras.npz``, a frame missing
+  from ``transforms.json``) raises ``ValueError`` naming the file and the photos, unless
+  ``allow_partial_gt`` (``quacamfm predict``): then the item has no pose keys, a warning names
+  the photos without cameras, and :attr:`PhotoFolder.partial_ground_truth` holds the cameras
+  of the matched photos (predict scores those). With ``allow_partial_gt``, an npz without
+  ``names`` whose camera count differs from the photo count cannot be matched and is ignored
+  with a warning.
 """
 
 from __future__ import annotations
 
+import hashlib
 import logging
 import warnings
 from collections.abc import Iterator
@@ -41,6 +53,8 @@ from torch.utils.data import Dataset
 
 from quacamfm.geometry.cameras import Cameras
 from quacamfm.geometry.canonical import ScaleRule
+from quacamfm.io.named import NamedCameras
+from quacamfm.io.pytorch3d_npz import load_npz_arrays
 
 from .co3d import build_pose_item
 from .transforms import (
@@ -52,11 +66,13 @@ from .transforms import (
     read_image_hw,
 )
 
-__all__ = ["PhotoFolder", "PHOTO_EXTS"]
+__all__ = ["PhotoFolder", "PHOTO_EXTS", "MIN_PHOTO_SIDE"]
 
 log = logging.getLogger(__name__)
 
 PHOTO_EXTS = (".jpg", ".jpeg", ".png", ".webp", ".bmp", ".tif", ".tiff")
+#: smallest accepted shorter side of a photo, in pixels
+MIN_PHOTO_SIDE = 8
 _GT_FILES = ("gt_cameras.npz", "transforms.json", "cameras.txt", "images.txt", "points3D.txt")
 
 
@@ -82,6 +98,7 @@ class PhotoFolder(Dataset):
         focal_guess: focal length guess in units of the longer image side.
         load_gt: look for ground-truth cameras.
         scale_rule: translation scale rule of the canonical frame (ground truth only).
+        allow_partial_gt: ground truth for only some photos is a warning, not an error.
     """
 
     def __init__(
@@ -92,8 +109,12 @@ class PhotoFolder(Dataset):
         focal_guess: float = 1.2,
         load_gt: bool = True,
         scale_rule: ScaleRule | str = ScaleRule.MEDIAN,
+        allow_partial_gt: bool = False,
     ) -> None:
         folder = Path(path)
+        if folder.is_file():
+            raise ValueError(f"{folder} is a file, not a folder: give the folder that holds the "
+                             f"photos (e.g. {folder.parent})")
         if not folder.is_dir():
             raise FileNotFoundError(f"photo folder not found: {folder}")
         photos = _list_photos(folder)
@@ -107,14 +128,21 @@ class PhotoFolder(Dataset):
         if max_side < image_size:
             raise ValueError(f"max_side ({max_side}) must be >= image_size ({image_size})")
         for p in photos:  # header check: garbage files fail here, naming the file
-            read_image_hw(p)
+            h, w = read_image_hw(p)
+            if min(h, w) < MIN_PHOTO_SIDE:
+                raise ValueError(f"photo {p} is {w} x {h} pixels: too small (the shorter side "
+                                 f"must be at least {MIN_PHOTO_SIDE} pixels)")
+        _warn_duplicates(photos)
         self.folder = folder
         self.paths = photos
         self.image_size = int(image_size)
         self.max_side = int(max_side)
         self.focal_guess = float(focal_guess)
         self.scale_rule = ScaleRule(scale_rule)
+        self.allow_partial_gt = bool(allow_partial_gt)
         self.gt_source: Path | None = None
+        #: cameras of the photos that have ground truth, when only some have (else None)
+        self.partial_ground_truth: NamedCameras | None = None
         self._gt: dict[str, Any] | None = None
         if load_gt:
             self._find_gt()
@@ -144,45 +172,61 @@ class PhotoFolder(Dataset):
             return None
         src: Path = self._gt["path"]
         n = len(self.paths)
+        self.partial_ground_truth = None
         if self._gt["kind"] == "npz":
-            with np.load(src) as d:
-                missing = [k for k in ("gtR", "gtT", "gtFL") if k not in d]
-                if missing:
-                    raise ValueError(f"{src}: missing arrays {missing}")
-                R, T, fl = d["gtR"], d["gtT"], d["gtFL"]
-                pp = d["gtPP"] if "gtPP" in d else np.zeros((len(R), 2))
-                names = [str(s) for s in d["names"]] if "names" in d else None
-            if names is not None:
-                idx = {Path(s).name: i for i, s in enumerate(names)}
-                lost = [p.name for p in self.paths if p.name not in idx]
-                if lost:
-                    raise ValueError(f"{src}: no cameras for photos {lost[:5]}")
-                order = [idx[p.name] for p in self.paths]
-            else:
-                if len(R) != n:
-                    raise ValueError(
-                        f"{src}: has {len(R)} cameras but {self.folder} has {n} photos "
-                        "(matched in sorted-name order)"
-                    )
-                order = list(range(n))
-            t64 = torch.float64
-            return Cameras.from_pytorch3d(
+            d = load_npz_arrays(src, required=("gtR", "gtT", "gtFL"),
+                                optional=("gtPP", "names"))
+            R, T, fl = d["gtR"], d["gtT"], d["gtFL"]
+            pp = d["gtPP"] if "gtPP" in d else np.zeros((len(R), 2))
+            names = [str(s) for s in d["names"]] if "names" in d else None
+            if names is None and len(R) != n:
+                msg = (f"{src} has {len(R)} cameras but {self.folder} has {n} photos, and no "
+                       "'names' array to match them (matched in sorted-name order)")
+                if not self.allow_partial_gt:
+                    raise ValueError(msg)
+                warnings.warn(f"{msg}: the ground truth is ignored, nothing is scored",
+                              stacklevel=3)
+                return None
+            names = [Path(x).name for x in names] if names else [p.name for p in self.paths]
+            have, order = self._matches(names)
+            t64, hw = torch.float64, original_hw.to(torch.float64)[have]
+            cams = Cameras.from_pytorch3d(
                 torch.as_tensor(R[order], dtype=t64), torch.as_tensor(T[order], dtype=t64),
-                torch.as_tensor(fl[order], dtype=t64), torch.as_tensor(pp[order], dtype=t64),
-                original_hw.to(t64),
+                torch.as_tensor(fl[order], dtype=t64), torch.as_tensor(pp[order], dtype=t64), hw,
             )  # fmt: skip
+            return self._complete(src, have, cams)
         from quacamfm.io import read_cameras
 
         named = read_cameras(src)
-        idx = {Path(s).name: i for i, s in enumerate(named.names)}
-        lost = [p.name for p in self.paths if p.name not in idx]
-        if lost:
-            raise ValueError(f"{src}: no cameras for photos {lost[:5]} (of {n})")
-        cams = named.cameras[torch.tensor([idx[p.name] for p in self.paths])].to(torch.float64)
-        # intrinsics refer to cams.image_hw; express them for the full-resolution photo
-        s = original_hw.to(torch.float64).flip(-1) / cams.image_hw.flip(-1)
-        return Cameras(cams.R_cam_from_world, cams.t_cam_from_world, cams.focal_px * s,
-                       cams.principal_px * s, original_hw.to(torch.float64))
+        have, order = self._matches([Path(x).name for x in named.names])
+        sub = named.cameras[torch.tensor(order, dtype=torch.long)].to(torch.float64)
+        hw = original_hw.to(torch.float64)[have]
+        # intrinsics refer to sub.image_hw; express them for the full-resolution photo
+        s = hw.flip(-1) / sub.image_hw.flip(-1)
+        cams = Cameras(sub.R_cam_from_world, sub.t_cam_from_world, sub.focal_px * s,
+                       sub.principal_px * s, hw)
+        return self._complete(src, have, cams)
+
+    def _matches(self, names: list[str]) -> tuple[list[int], list[int]]:
+        """Indices of the photos that have a camera in ``names``, and of those cameras."""
+        idx = {s: i for i, s in enumerate(names)}
+        have = [k for k, p in enumerate(self.paths) if p.name in idx]
+        return have, [idx[self.paths[k].name] for k in have]
+
+    def _complete(self, src: Path, have: list[int], cams: Cameras) -> Cameras | None:
+        """``cams`` when every photo has a camera; otherwise a warning, ``None``, and
+        :attr:`partial_ground_truth` set to the matched photos' cameras (two or more)."""
+        if len(have) == len(self.paths):
+            return cams
+        lost = [p.name for k, p in enumerate(self.paths) if k not in set(have)]
+        msg = (f"{src}: no cameras for photos {lost[:5]}{' ...' if len(lost) > 5 else ''} "
+               f"({len(lost)} of {len(self.paths)})")
+        if not self.allow_partial_gt:
+            raise ValueError(msg)
+        warnings.warn(f"{msg}: they are predicted but not scored", stacklevel=4)
+        if len(have) >= 2:
+            self.partial_ground_truth = NamedCameras([self.paths[k].name for k in have], cams)
+        return None
 
     # ---------------------------------------------------------------------- access
     @property
@@ -248,3 +292,17 @@ class PhotoFolder(Dataset):
             img, _ = load_rgb(p, self.max_side)
             box = center_square_box(img.height, img.width)
             yield self._frame_key(p), pil_to_tensor(crop_resize(img, box, self.image_size))
+
+
+def _warn_duplicates(photos: list[Path]) -> None:
+    """Warn about byte-identical photos (naming both files)."""
+    seen: dict[tuple[int, str], Path] = {}
+    for p in photos:
+        digest = hashlib.sha256(p.read_bytes()).hexdigest()
+        key = (p.stat().st_size, digest)
+        if key in seen:
+            warnings.warn(f"photos {seen[key]} and {p} are identical files: the same view "
+                          "twice (its two predicted poses differ only by the model's error)",
+                          stacklevel=3)
+        else:
+            seen[key] = p

@@ -186,7 +186,9 @@ def load_rgb(
         img = _to_rgb8(img)
         if max_side is not None and max(img.size) > max_side:
             img.thumbnail((max_side, max_side), Image.Resampling.LANCZOS)
-    except (UnidentifiedImageError, OSError, SyntaxError, Image.DecompressionBombWarning) as e:
+    except (Image.DecompressionBombWarning, Image.DecompressionBombError):
+        raise ValueError(_too_large(path)) from None
+    except (UnidentifiedImageError, OSError, SyntaxError) as e:
         raise ValueError(f"cannot read image {path}: {e}") from e
     original_hw = (w0, h0) if orientation in _EXIF_SWAP else (h0, w0)
     return img, original_hw
@@ -206,11 +208,34 @@ def read_image_hw(path: str | Path) -> tuple[int, int]:
     if not path.is_file():
         raise FileNotFoundError(f"image not found: {path}")
     try:
-        with Image.open(path) as im:
-            orientation = im.getexif().get(0x0112, 1)
-            return (im.width, im.height) if orientation in _EXIF_SWAP else (im.height, im.width)
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", Image.DecompressionBombWarning)
+            with Image.open(path) as im:
+                orientation = im.getexif().get(0x0112, 1)
+                return ((im.width, im.height) if orientation in _EXIF_SWAP
+                        else (im.height, im.width))
+    except (Image.DecompressionBombWarning, Image.DecompressionBombError):
+        raise ValueError(_too_large(path)) from None
     except (UnidentifiedImageError, OSError, SyntaxError) as e:
         raise ValueError(f"cannot read image {path}: {e}") from e
+
+
+def _too_large(path: Path) -> str:
+    """The message of an image above Pillow's decompression-bomb limit (size from the header,
+    read with the limit lifted: the header only, nothing is decoded)."""
+    size = ""
+    old = Image.MAX_IMAGE_PIXELS
+    try:
+        Image.MAX_IMAGE_PIXELS = None
+        with Image.open(path) as im:
+            size = f" is {im.width} x {im.height} pixels ({im.width * im.height / 1e6:.0f} Mpx),"
+    except (UnidentifiedImageError, OSError, SyntaxError):
+        pass
+    finally:
+        Image.MAX_IMAGE_PIXELS = old
+    limit = (old or 0) / 1e6
+    return (f"image {path}{size} above the {limit:.0f} Mpx that are read safely (Pillow's "
+            "decompression-bomb limit); downscale it first")
 
 
 def load_mask(path: str | Path) -> np.ndarray:

@@ -419,6 +419,8 @@ def run_eval(
                                           seed, options)
             ds = cache[key]
             idx = _items(ds, max_sequences)
+            if not idx:
+                raise ValueError(_no_items(dataset_spec, n, ds))
             log.info("eval %s N=%d on %d items", pred.name, n, len(idx))
             out = evaluate_predictor(pred, ds, n, int(num_hypotheses), seed, protos, idx)
             for sel, by_proto in out["tables"].items():
@@ -439,6 +441,26 @@ def run_eval(
 
         results["files"] = write_report(results, out_dir)
     return results
+
+
+def _no_items(spec: Any, n: int, ds: Any) -> str:
+    """Why a test set has no item of ``n`` frames (from the dataset's reading statistics)."""
+    msg = f"no test items of --frames {n} in {spec}"
+    st = getattr(ds, "stats", None)
+    if not isinstance(st, dict) or not st.get("sequences_read"):
+        return msg + " (the test split is empty)"
+    longest = st.get("longest_sequence")
+    few = st.get("dropped_few_frames", 0)
+    why = (f": {st['sequences_read']} test sequences read, the longest has {longest} frames"
+           if longest is not None else f": {st['sequences_read']} test sequences read")
+    if few:
+        why += (f"; {few} have fewer than the {getattr(ds, 'min_frames', n)} frames required "
+                "(ask for fewer --frames, or lower --min-frames)")
+    other = {k: v for k, v in st.items()
+             if k.startswith("dropped_") and v and k != "dropped_few_frames"}
+    if other:
+        why += f"; dropped by the other filters: {other}"
+    return msg + why
 
 
 def _clean(obj: Any) -> Any:

@@ -64,7 +64,8 @@ def read_co3d_sequence(path: str | Path, sequence: str | None = None) -> NamedCa
     if sequence is None:
         if len(seqs) != 1:
             raise ValueError(f"{path}: holds {len(seqs)} sequences ({', '.join(seqs[:5])}"
-                             f"{' ...' if len(seqs) > 5 else ''}); pass sequence=NAME")
+                             f"{' ...' if len(seqs) > 5 else ''}); choose one with --sequence "
+                             "NAME (sequence= in Python)")
         sequence = seqs[0]
     chosen = [(i, f) for i, f in enumerate(frames)
               if isinstance(f, dict) and str(f.get("sequence_name")) == sequence]

@@ -21,6 +21,9 @@ from .named import NamedCameras, cameras_from_arrays, validate_named, validated
 
 __all__ = ["read_colmap_model", "write_colmap_model", "find_colmap_model", "COLMAP_MODELS"]
 
+#: largest accepted ``| |q| - 1 |`` of a quaternion in ``images.txt`` (COLMAP writes unit ones)
+QUAT_NORM_TOL = 1e-3
+
 #: model name -> (number of parameters, number of leading pinhole parameters:
 #: 3 -> ``f cx cy``, 4 -> ``fx fy cx cy``); the remaining parameters are distortion.
 COLMAP_MODELS: dict[str, tuple[int, int]] = {
@@ -97,8 +100,10 @@ def _read_cameras_txt(path: Path) -> dict[int, tuple[float, float, float, float,
 def read_colmap_model(path: str | Path) -> NamedCameras:
     """Read a COLMAP text model folder (or its parent with ``sparse/0``).
 
-    Returns ``NamedCameras`` in the order of ``images.txt``; ``QW QX QY QZ`` (WXYZ) is normalised
-    and turned into ``R_cam_from_world``.
+    Returns ``NamedCameras`` in the order of ``images.txt``; ``QW QX QY QZ`` (WXYZ) must be a
+    unit quaternion (``| |q| - 1 | <= QUAT_NORM_TOL``; rounding only is normalised away) and is
+    turned into ``R_cam_from_world``. An IMAGE_ID or NAME that appears twice is refused, naming
+    the file and both lines.
     """
     path = Path(path)
     model = find_colmap_model(path)
@@ -115,6 +120,8 @@ def read_colmap_model(path: str | Path) -> NamedCameras:
     trans: list[list[float]] = []
     intr: list[tuple] = []
     lines = list(_data_lines(imgs_path))
+    ids: dict[int, int] = {}
+    name_line: dict[str, int] = {}
     k = 0
     while k < len(lines):
         lineno, line = lines[k]
@@ -134,11 +141,24 @@ def read_colmap_model(path: str | Path) -> NamedCameras:
         if cam_id not in cams:
             raise ValueError(f"{imgs_path}:{lineno}: CAMERA_ID {cam_id} is not in {cams_path}")
         name = " ".join(el[9:])
+        try:
+            image_id = int(el[0])
+        except ValueError:
+            raise ValueError(f"{imgs_path}:{lineno}: IMAGE_ID must be an integer, got "
+                             f"{el[0]!r}") from None
+        if image_id in ids:
+            raise ValueError(f"{imgs_path}:{lineno}: IMAGE_ID {image_id} appears twice (also "
+                             f"on line {ids[image_id]})")
+        if name in name_line:
+            raise ValueError(f"{imgs_path}:{lineno}: image NAME {name!r} appears twice (also on "
+                             f"line {name_line[name]})")
+        ids[image_id], name_line[name] = lineno, lineno
         q = torch.tensor(vals[:4], dtype=torch.float64)
         qn = q.norm().item()
-        if not (qn > 1e-8) or not torch.isfinite(q).all():
-            raise ValueError(f"{imgs_path}:{lineno}: image {name!r}: invalid quaternion "
-                             f"QW QX QY QZ = {vals[:4]}")
+        if not torch.isfinite(q).all() or not abs(qn - 1.0) <= QUAT_NORM_TOL:
+            raise ValueError(f"{imgs_path}:{lineno}: IMAGE_ID {image_id} ({name!r}): "
+                             f"QW QX QY QZ = {vals[:4]} is not a unit quaternion (norm "
+                             f"{qn:.6g}; COLMAP writes unit quaternions)")
         quats.append((q / qn).tolist())
         trans.append(vals[4:7])
         intr.append(cams[cam_id])

@@ -73,6 +73,15 @@ def read_cameras(path: str | Path, fmt: str | None = None, *,
     ``sequence`` picks the CO3D sequence.
     """
     path = Path(path)
+    try:
+        return _read(path, fmt, image_hw, sequence)
+    except ValueError as exc:  # e.g. NamedCameras' duplicate names: say which file
+        if str(path) in str(exc):
+            raise
+        raise ValueError(f"{path}: {exc}") from exc
+
+
+def _read(path: Path, fmt: str | None, image_hw, sequence) -> NamedCameras:
     fmt = fmt or detect_format(path)
     if fmt == "colmap":
         return read_colmap_model(path.parent if path.suffix == ".txt" else path)
@@ -101,8 +110,8 @@ def _guess_write_format(path: Path) -> str:
         return "re10k"
     if path.suffix == "" or path.is_dir():
         return "colmap"
-    raise ValueError(f"{path}: cannot tell the output format from the name; pass fmt= one of "
-                     f"{', '.join(WRITE_FORMATS)}")
+    raise ValueError(f"{path}: cannot tell the output format from the name; choose it with "
+                     f"--to (fmt= in Python): one of {', '.join(WRITE_FORMATS)}")
 
 
 def write_cameras(path: str | Path, named: NamedCameras, fmt: str | None = None) -> Path:

@@ -25,7 +25,7 @@ from quacamfm.utils import atomic_path
 from ._text import require_file
 from .named import NamedCameras, validate_named, validated
 
-__all__ = ["read_pytorch3d_npz", "write_pytorch3d_npz", "ASSUMED_SIZE"]
+__all__ = ["read_pytorch3d_npz", "write_pytorch3d_npz", "load_npz_arrays", "ASSUMED_SIZE"]
 
 #: side (pixels) of the square image assumed when nothing tells the image size
 ASSUMED_SIZE = 224
@@ -39,31 +39,62 @@ def _sibling_images(path: Path) -> list[Path]:
     return sorted(p for p in folder.iterdir() if p.suffix.lower() in _IMAGE_SUFFIXES)
 
 
+def load_npz_arrays(path: str | Path, required: tuple[str, ...] = (),
+                    optional: tuple[str, ...] = ()) -> dict[str, np.ndarray]:
+    """The ``required`` and (when present) ``optional`` arrays of an ``.npz`` file, read
+    without unpickling anything. A file that is not a readable npz, a missing required array
+    or an array stored as Python objects raises ``ValueError`` naming the file and array."""
+    import zipfile
+
+    path = require_file(path)
+    try:
+        data = np.load(path, allow_pickle=False)
+    except (ValueError, OSError, EOFError, zipfile.BadZipFile):
+        raise ValueError(f"{path}: not a readable .npz file (corrupt, truncated or another "
+                         "format)") from None
+    if not isinstance(data, np.lib.npyio.NpzFile):
+        raise ValueError(f"{path}: a single .npy array, not an .npz archive of named arrays")
+    out: dict[str, np.ndarray] = {}
+    with data:
+        missing = [k for k in required if k not in data.files]
+        if missing:
+            raise ValueError(f"{path}: missing array(s) {missing} (has {sorted(data.files)})")
+        for k in (*required, *optional):
+            if k not in data.files:
+                continue
+            try:
+                out[k] = data[k]
+            except ValueError:
+                raise ValueError(f"{path}: array {k!r} is stored as Python objects, which are "
+                                 "not read (for safety); store numbers, or names as a string "
+                                 "array (numpy dtype str)") from None
+            except (OSError, EOFError, zipfile.BadZipFile):
+                raise ValueError(f"{path}: array {k!r} is corrupt or truncated") from None
+    return out
+
+
 def read_pytorch3d_npz(path: str | Path, image_hw: tuple[float, float] | None = None
                        ) -> NamedCameras:
     """Read ``gt_cameras.npz``; ``image_hw`` = (H, W) of every image overrides the sizes."""
     path = require_file(path)
+    data = load_npz_arrays(path, ("gtR", "gtT", "gtFL"), ("gtPP", "names", "image_hw"))
     try:
-        data = np.load(path, allow_pickle=False)
-    except (ValueError, OSError) as exc:
-        raise ValueError(f"{path}: not a readable .npz file: {exc}") from None
-    with data:
-        missing = [k for k in ("gtR", "gtT", "gtFL") if k not in data.files]
-        if missing:
-            raise ValueError(f"{path}: missing key(s) {missing} (has {sorted(data.files)})")
         R = np.asarray(data["gtR"], dtype=np.float64)
         T = np.asarray(data["gtT"], dtype=np.float64)
         FL = np.asarray(data["gtFL"], dtype=np.float64)
-        n = R.shape[0] if R.ndim == 3 else -1
-        if R.shape != (n, 3, 3) or T.shape != (n, 3) or FL.shape not in ((n, 2), (n,), (n, 1)):
-            raise ValueError(f"{path}: expected gtR (N,3,3), gtT (N,3), gtFL (N,2), got "
-                             f"{R.shape}, {T.shape}, {FL.shape}")
-        FL = np.broadcast_to(FL.reshape(n, -1), (n, 2))
-        PP = (np.asarray(data["gtPP"], dtype=np.float64) if "gtPP" in data.files
-              else np.zeros((n, 2)))
-        stored_names = [str(s) for s in data["names"].tolist()] if "names" in data.files else None
-        stored_hw = (np.asarray(data["image_hw"], dtype=np.float64) if "image_hw" in data.files
+        PP = np.asarray(data["gtPP"], dtype=np.float64) if "gtPP" in data else None
+        stored_hw = (np.asarray(data["image_hw"], dtype=np.float64) if "image_hw" in data
                      else None)
+    except (TypeError, ValueError):
+        raise ValueError(f"{path}: gtR, gtT, gtFL, gtPP and image_hw must hold numbers") from None
+    n = R.shape[0] if R.ndim == 3 else -1
+    if R.shape != (n, 3, 3) or T.shape != (n, 3) or FL.shape not in ((n, 2), (n,), (n, 1)):
+        raise ValueError(f"{path}: expected gtR (N,3,3), gtT (N,3), gtFL (N,2), got "
+                         f"{R.shape}, {T.shape}, {FL.shape}")
+    FL = np.broadcast_to(FL.reshape(n, -1), (n, 2))
+    PP = np.zeros((n, 2)) if PP is None else PP
+    stored_names = ([str(s) for s in np.asarray(data["names"]).reshape(-1).tolist()]
+                    if "names" in data else None)
     if PP.shape != (n, 2):
         raise ValueError(f"{path}: gtPP must be (N, 2) = ({n}, 2), got {PP.shape}")
     images = _sibling_images(path)

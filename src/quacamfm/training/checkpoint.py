@@ -10,8 +10,13 @@ the same directory, then ``os.replace``) is a dict::
      "optimizer": ..., "scheduler": ..., "scaler": ... | None,
      "rng": {"torch", "cuda", "numpy", "python", "flow"}}
 
-The resolved config is also written beside it as ``config.json``. Everything is stored as
-tensors / plain Python so that ``torch.load(weights_only=True)`` reads it.
+The resolved config is also written beside it as ``config.json`` (the run directory's
+config). An exported inference checkpoint (:func:`export_inference_checkpoint`) is one
+self-contained file with no ``config.json`` beside it. :func:`load_checkpoint` of a run
+*directory* reads ``<dir>/config.json``; of a *file*, always the config inside the file (a
+``config.json`` lying beside a file never overrides it, so two exports in one folder each load
+with their own config). Everything is stored as tensors / plain Python so that
+``torch.load(weights_only=True)`` reads it.
 """
 
 from __future__ import annotations
@@ -25,6 +30,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from quacamfm.outputs import check_output_file
 from quacamfm.utils import atomic_path
 
 from .config import TrainConfig, load_config, save_config
@@ -84,14 +90,17 @@ def restore_rng(state: dict[str, Any], flow_generator: torch.Generator | None = 
         flow_generator.set_state(state["flow"])
 
 
-def save_checkpoint(path: str | os.PathLike, state: dict[str, Any], cfg: TrainConfig) -> Path:
-    """Write ``state`` (see the module docstring) atomically, and ``config.json`` beside it."""
+def save_checkpoint(path: str | os.PathLike, state: dict[str, Any], cfg: TrainConfig,
+                    write_config: bool = True) -> Path:
+    """Write ``state`` (see the module docstring) atomically, and (``write_config``)
+    ``config.json`` beside it."""
     path = Path(path)
     full = {"format": FORMAT, "version": VERSION, "config": cfg.to_dict(), **state}
     missing = [k for k in _REQUIRED if k not in full]
     if missing:
         raise ValueError(f"checkpoint state for {path} lacks {missing}")
-    save_config(cfg, path.parent / CONFIG_NAME)
+    if write_config:
+        save_config(cfg, path.parent / CONFIG_NAME)
     with atomic_path(path) as tmp:
         torch.save(full, tmp)
     return path
@@ -105,6 +114,17 @@ def resolve_checkpoint_path(path: str | os.PathLike) -> Path:
     if not path.is_file():
         raise FileNotFoundError(f"checkpoint not found: {path}")
     return path
+
+
+def _config_of(given: str | os.PathLike, path: Path, ckpt: dict) -> TrainConfig:
+    """A run directory's ``config.json`` (else the copy inside); a file's own config."""
+    cfg_path = path.parent / CONFIG_NAME
+    if Path(given).is_dir() and cfg_path.is_file():
+        return load_config(cfg_path)
+    try:
+        return TrainConfig.from_dict(ckpt["config"])
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"checkpoint {path}: the config inside is invalid: {e}") from e
 
 
 def read_checkpoint(path: str | os.PathLike, map_location: str | torch.device = "cpu") -> dict:
@@ -167,16 +187,17 @@ def load_checkpoint(
 ) -> tuple[nn.Module, TrainConfig]:
     """Rebuild the model of a run for evaluation / prediction.
 
-    ``path`` is a run directory or a checkpoint file. The config is read from the
-    ``config.json`` beside the checkpoint (falling back to the copy inside it); the EMA weights
+    ``path`` is a run directory or a checkpoint file. The config of a run directory is its
+    ``config.json`` (falling back to the copy inside the checkpoint); that of a file is the copy
+    inside it (a ``config.json`` beside a file is ignored); the EMA weights
     are loaded when present (and ``use_ema``), else the raw ones. The model is returned in eval
     mode. With ``build_backbone=False`` the backbone is skipped (cached features) and its
     weights are ignored.
     """
+    given = path
     path = resolve_checkpoint_path(path)
     ckpt = read_checkpoint(path, map_location)
-    cfg_path = path.parent / CONFIG_NAME
-    cfg = load_config(cfg_path) if cfg_path.is_file() else TrainConfig.from_dict(ckpt["config"])
+    cfg = _config_of(given, path, ckpt)
     check_model_config(ckpt, cfg, path)
     model = build_model_from_config(cfg, build_backbone=build_backbone)
     sd = ckpt["model"]
@@ -209,10 +230,15 @@ def export_inference_checkpoint(
     optionally in float16 (the feature-standardisation statistics stay float32), with the
     resolved config; drops the optimiser, scheduler and RNG
     states. The result loads with :func:`load_checkpoint` (float16 weights are cast back to the
-    model's float32 parameters) but cannot be resumed. Written atomically, ``config.json``
-    beside it.
+    model's float32 parameters) but cannot be resumed. Written atomically as one self-contained
+    file (the config inside it; nothing is written beside it). ``dst`` must be a file name: an
+    existing file is replaced only if it is an earlier export (``ValueError`` otherwise, and
+    for a folder or the source itself), checked before the source is read.
     """
     src = resolve_checkpoint_path(src)
+    dst = Path(dst)
+    check_output_file(dst, inputs=[src], replaceable=_is_export(dst), overwrite_flag=None,
+                      example="model.pt")
     ckpt = read_checkpoint(src)
     cfg = TrainConfig.from_dict(ckpt["config"])
     sd = ckpt["model"]
@@ -232,4 +258,14 @@ def export_inference_checkpoint(
         "inference_only": True,
         "exported_from": str(src),
     }
-    return save_checkpoint(Path(dst), state, cfg)
+    return save_checkpoint(dst, state, cfg, write_config=False)
+
+
+def _is_export(path: Path) -> bool:
+    """Whether ``path`` is a file :func:`export_inference_checkpoint` wrote."""
+    if not path.is_file():
+        return False
+    try:
+        return bool(read_checkpoint(path).get("inference_only"))
+    except (ValueError, OSError):
+        return False

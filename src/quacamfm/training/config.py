@@ -32,7 +32,7 @@ __all__ = [
     "save_config",
 ]
 
-AMP_MODES = ("none", "bf16", "fp16")
+AMP_MODES = ("auto", "none", "bf16", "fp16")
 DATA_KINDS = ("co3d", "synthetic")
 
 
@@ -72,6 +72,10 @@ class DataConfig:
             self.categories = [str(c) for c in self.categories]
         for name in ("images_per_batch", "min_frames"):
             _check_int(self, name, 1)
+        if self.images_per_batch < self.n_range[1]:
+            raise ValueError(f"DataConfig.images_per_batch ({self.images_per_batch}) must be >= "
+                             f"the largest frame count n_range[1] ({self.n_range[1]}): a batch "
+                             "holds at least one sample of N frames")
         _check_int(self, "num_workers", 0)
         if self.crop not in ("center", "bbox"):
             raise ValueError(f"DataConfig.crop must be 'center' or 'bbox', got {self.crop!r}")
@@ -89,8 +93,9 @@ class OptimConfig:
     min_lr_ratio: float = _f(0.0, "final learning rate as a fraction of lr")
     grad_clip: float | None = _f(1.0, "clip the global gradient norm to this (None = off)")
     ema_decay: float | None = _f(None, "EMA decay of the weights (None = no EMA)")
-    amp: str = _f("none", "mixed precision of the network: 'none', 'bf16' (CUDA or CPU) or "
-                  "'fp16' (CUDA only)")
+    amp: str = _f("none", "mixed precision of the network: 'auto' (bf16 where the device has "
+                  "native bf16: CUDA that supports it, a CPU with AVX512-BF16 or AMX; else "
+                  "float32), 'none', 'bf16' (CUDA or CPU) or 'fp16' (CUDA only)")
 
     def __post_init__(self) -> None:
         self.betas = tuple(float(b) for b in self.betas)
@@ -274,6 +279,7 @@ def apply_overrides(cfg: TrainConfig, overrides: list[str] | dict[str, Any]) -> 
     """
     d = cfg.to_dict()
     items = overrides.items() if isinstance(overrides, dict) else None
+    texts: dict[str, str] = {}
     if items is None:
         pairs = []
         for ov in overrides:
@@ -281,6 +287,7 @@ def apply_overrides(cfg: TrainConfig, overrides: list[str] | dict[str, Any]) -> 
                 raise ValueError(f"override {ov!r} must look like key=value (e.g. optim.lr=1e-3)")
             k, v = ov.split("=", 1)
             pairs.append((k.strip(), _parse_value(v)))
+            texts[k.strip()] = v
         items = pairs
     for key, val in items:
         parts = key.split(".")
@@ -291,11 +298,51 @@ def apply_overrides(cfg: TrainConfig, overrides: list[str] | dict[str, Any]) -> 
             node = node[p]
         if parts[-1] not in node:
             raise ValueError(f"unknown config key {key!r}")
-        node[parts[-1]] = val
+        node[parts[-1]] = _typed(key, val, texts.get(key))
     try:
         return TrainConfig.from_dict(d)
-    except TypeError as e:
-        raise ValueError(f"invalid override: {e}") from e
+    except (TypeError, ValueError) as e:
+        if not texts:
+            raise ValueError(f"invalid override: {e}") from e
+        given = ", ".join(f"{k}={v}" for k, v in texts.items())
+        raise ValueError(f"{e} (with --set {given})") from e
+
+
+#: annotation name -> accepted Python types of a config value
+_KINDS: dict[str, tuple[type, ...]] = {
+    "int": (int,), "float": (int, float), "str": (str,), "bool": (bool,),
+    "tuple": (list, tuple), "list": (list, tuple), "dict": (dict,), "None": (type(None),),
+}
+
+
+def _field_of(key: str) -> Any:
+    cls: Any = TrainConfig
+    *path, last = key.split(".")
+    for p in path:
+        cls = {"model": ModelConfig, "data": DataConfig, "optim": OptimConfig}.get(p)
+        if cls is None:
+            return None
+    return next((f for f in dataclasses.fields(cls) if f.name == last), None)
+
+
+def _typed(key: str, val: Any, text: str | None) -> Any:
+    """``val`` checked against the annotation of config field ``key`` (``ValueError`` naming
+    the key, the value and the expected type); a number given to a text field stays text."""
+    f = _field_of(key)
+    if f is None:
+        return val
+    names = [t.strip().split("[")[0] for t in str(f.type).split("|")]
+    kinds = [_KINDS[n] for n in names if n in _KINDS]
+    if len(kinds) != len(names) or {"tuple", "list", "dict"} & set(names):
+        return val  # sequences (and unknown annotations) are checked by the section itself
+    if text is not None and "str" in names and not isinstance(val, str) and val is not None:
+        return text.strip()
+    ok = any(isinstance(val, k) and not (isinstance(val, bool) and bool not in k)
+             for k in kinds)
+    if not ok:
+        shown = text if text is not None else repr(val)
+        raise ValueError(f"config key {key!r} must be {' or '.join(names)}, got {shown!r}")
+    return val
 
 
 def config_help(cls: type = TrainConfig, prefix: str = "") -> dict[str, str]:

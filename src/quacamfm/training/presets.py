@@ -6,10 +6,12 @@
   choices (AdamW 1e-4, 64 images per GPU, 200k steps).
 * ``cpu``: EfficientNet-Lite0 (embedded ImageNet weights) frozen, the map after its blocks[4]
   pooled on a 4 x 4 grid at scales 1, 1/2, 1/3, standardised per dimension and cached once,
-  160 px, transformer 4 layers d=256, at most 128 images per batch, bf16 autocast (the CPU's
-  bf16 units), 25,000 steps (26 minutes on the 2-core development machine with both cores) on
-  the synthetic dataset. Override
-  with ``--steps`` / ``--set optim.lr=...``; ``--set optim.amp=none`` on a CPU without native bf16.
+  160 px, transformer 4 layers d=256, at most 128 images per batch, ``optim.amp="auto"``: bf16
+  autocast where the CPU has native bf16 (AVX512-BF16 / AMX; the development machine's, on
+  which the README's run was trained, has), float32 elsewhere (bf16 is slower there; the chosen
+  precision is printed), 25,000 steps (26 minutes on the 2-core development machine with both
+  cores) on the synthetic dataset. Override with ``--steps`` / ``--set optim.lr=...`` /
+  ``--set optim.amp=bf16|none``.
 * ``tiny``: seconds, for tests: a tiny random CNN frozen with cached features, 32 px, one
   transformer layer of width 32.
 """
@@ -50,7 +52,7 @@ def _cpu() -> TrainConfig:
         data=DataConfig(kind="synthetic", n_range=(3, 20), images_per_batch=128, num_workers=0,
                         crop="center", augment=False, min_frames=10),
         optim=OptimConfig(lr=3e-4, weight_decay=0.01, warmup_steps=300, total_steps=25000,
-                          grad_clip=1.0, ema_decay=0.995, amp="bf16"),
+                          grad_clip=1.0, ema_decay=0.995, amp="auto"),
         log_every=25, ckpt_every=500, cache_features=True, device="cpu",
     )
 

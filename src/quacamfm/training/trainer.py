@@ -12,17 +12,24 @@
   ``WORLD_SIZE > 1``; AdamW (no weight decay on biases and norms), linear warm-up + cosine,
   global-norm clipping, optional EMA (``torch.optim.swa_utils.AveragedModel``);
 * mixed precision (``optim.amp``): autocast bf16 on CUDA or CPU, fp16 (with a gradient scaler) on
-  CUDA. Autocast lowers the network's matrix products only: the models keep poses, paths and
-  losses in float32 (:func:`~quacamfm.models.pose_flow.geometry_precision`). On CPU, bf16 pays
-  off where the CPU has bf16 matrix units (AMX, AVX512-BF16); attention then runs on PyTorch's
-  "math" kernel, since the fused CPU attention kernel is far slower backwards in bf16 than in
-  float32 (README, "Training throughput").
+  CUDA; ``"auto"`` takes bf16 only where the device has it natively (a CUDA device that supports
+  bf16; a CPU whose ``/proc/cpuinfo`` flags list ``avx512_bf16`` or ``amx_bf16``), float32
+  otherwise, and :attr:`Trainer.precision` says which and why. Autocast lowers the network's matrix
+  products only: the models keep poses, paths and losses in float32
+  (:func:`~quacamfm.models.pose_flow.geometry_precision`). On CPU, bf16 pays off where the CPU has
+  bf16 matrix units (AMX, AVX512-BF16); attention then runs on PyTorch's "math" kernel, since the
+  fused CPU attention kernel is far slower backwards in bf16 than in float32 (README, "Training
+  throughput").
 
 Reproducibility: model init from ``seed``; batches from the sampler seeded by ``seed`` (epoch
 and position within the epoch are checkpointed); per-item frame draws / augmentation seeded by
 ``(seed, epoch, index)`` inside the dataset; flow noise from a ``torch.Generator`` seeded by
 ``seed`` and the rank. A run stopped and resumed from its checkpoint ends with exactly the
 weights of an uninterrupted run (on the same hardware and thread count).
+
+Stopping: :meth:`Trainer.request_stop` (the CLI calls it on SIGINT / SIGTERM) makes :meth:`fit`
+finish the step in progress, write the checkpoint (atomically) and return with
+``TrainResult.stopped`` set to the signal number.
 """
 
 from __future__ import annotations
@@ -64,6 +71,8 @@ __all__ = [
     "Trainer",
     "TrainResult",
     "amp_dtype",
+    "resolve_amp",
+    "cpu_has_native_bf16",
     "autocast_context",
     "build_dataset",
     "build_optimizer",
@@ -84,6 +93,7 @@ class TrainResult:
     checkpoint: Path | None
     metrics: Path
     last_loss: float
+    stopped: int | None = None  # the signal number when stopped by request_stop()
 
 
 def flow_generator_seed(seed: int, rank: int) -> int:
@@ -123,7 +133,7 @@ def build_dataset(cfg: TrainConfig, load_images: bool = True) -> Any:
     cats = d.categories
     if cats is None and d.kind == "synthetic":
         cats = _synthetic_categories(root)
-    return Co3dDataset(
+    ds = Co3dDataset(
         root,
         categories=cats,
         split="train",
@@ -136,12 +146,23 @@ def build_dataset(cfg: TrainConfig, load_images: bool = True) -> Any:
         seed=cfg.seed,
         min_frames=d.min_frames,
     )
+    if len(ds) == 0:
+        st = getattr(ds, "stats", {})
+        dropped = {k: v for k, v in st.items() if k.startswith("dropped_") and v}
+        raise ValueError(
+            f"no training sequences under {root} (categories {cats or 'all'}, subset "
+            f"{d.subset!r}): {st.get('sequences_read', 0)} read"
+            + (f", dropped {dropped} (data.min_frames={d.min_frames})" if dropped else
+               "; the train split is empty"))
+    return ds
 
 
 def amp_dtype(amp: str, device: torch.device | str) -> torch.dtype | None:
     """The autocast dtype of ``OptimConfig.amp`` on ``device`` (``None`` for 'none'); 'fp16'
     off CUDA is refused (it needs a gradient scaler)."""
     device = torch.device(device)
+    if amp == "auto":
+        return resolve_amp(amp, device)[0]
     if amp == "none":
         return None
     if amp == "fp16" and device.type != "cuda":
@@ -152,11 +173,39 @@ def amp_dtype(amp: str, device: torch.device | str) -> torch.dtype | None:
     return torch.bfloat16 if amp == "bf16" else torch.float16
 
 
-def _cpu_has_bf16() -> bool:
+def cpu_has_native_bf16(cpuinfo: str | Path = "/proc/cpuinfo") -> bool:
+    """Whether the CPU has bf16 matrix instructions (``avx512_bf16`` or ``amx_bf16`` among
+    the flags of ``/proc/cpuinfo``; where that file does not exist, oneDNN's own check)."""
     try:
-        return bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
-    except (AttributeError, RuntimeError):  # pragma: no cover - builds without oneDNN
-        return False
+        text = Path(cpuinfo).read_text(errors="replace")
+    except OSError:
+        try:
+            return bool(torch.ops.mkldnn._is_mkldnn_bf16_supported())
+        except (AttributeError, RuntimeError):  # pragma: no cover - builds without oneDNN
+            return False
+    flags = set()
+    for line in text.splitlines():
+        if line.startswith("flags"):
+            flags.update(line.partition(":")[2].split())
+    return bool(flags & {"avx512_bf16", "amx_bf16"})
+
+
+
+def resolve_amp(amp: str, device: torch.device | str) -> tuple[torch.dtype | None, str]:
+    """``(autocast dtype or None, one line saying which precision and why)`` of
+    ``OptimConfig.amp`` on ``device``."""
+    device = torch.device(device)
+    if amp != "auto":
+        dtype = amp_dtype(amp, device)
+        return dtype, ("float32" if dtype is None else f"{amp} autocast") + f" (optim.amp={amp})"
+    if device.type == "cuda":
+        if torch.cuda.is_bf16_supported():
+            return torch.bfloat16, "bf16 autocast (optim.amp=auto: this CUDA device has bf16)"
+        return None, "float32 (optim.amp=auto: this CUDA device has no bf16)"
+    if device.type == "cpu" and cpu_has_native_bf16():
+        return torch.bfloat16, "bf16 autocast (optim.amp=auto: the CPU has AVX512-BF16/AMX)"
+    return None, (f"float32 (optim.amp=auto: no native bf16 on this {device.type.upper()}, "
+                  "where bf16 would be slower)")
 
 
 def autocast_context(device: torch.device | str,
@@ -253,6 +302,12 @@ class Trainer:
         np.random.seed(cfg.seed % (2**32))
         torch.manual_seed(cfg.seed)
 
+        if model_factory is None:  # an unknown method fails before any data or cache work
+            from quacamfm.models.methods import METHODS
+
+            if cfg.model.method not in METHODS:
+                raise ValueError(f"unknown method {cfg.model.method!r} (--method / "
+                                 f"model.method); choose from {sorted(METHODS)}")
         resume_ckpt = None
         if resume:
             resume_ckpt = read_checkpoint(self.ckpt_path, map_location="cpu")
@@ -283,12 +338,12 @@ class Trainer:
         o = cfg.optim
         self.scheduler = build_scheduler(self.optimizer, o.warmup_steps, o.total_steps,
                                          o.min_lr_ratio)
-        self.amp_dtype = amp_dtype(o.amp, self.device)
+        self.amp_dtype, self.precision = resolve_amp(o.amp, self.device)
         if self.amp_dtype is torch.bfloat16 and self.device.type == "cpu" and \
-                self.dist.is_main and not _cpu_has_bf16():
+                self.dist.is_main and not cpu_has_native_bf16():
             warnings.warn("optim.amp='bf16' on a CPU without native bf16 support (AVX512-BF16 /"
                           " AMX): training will be slower than in float32; pass --set "
-                          "optim.amp=none", stacklevel=2)
+                          "optim.amp=auto (or none)", stacklevel=2)
         self.scaler = torch.amp.GradScaler("cuda") if self.amp_dtype == torch.float16 else None
         self.ema = None
         if o.ema_decay is not None:
@@ -319,6 +374,7 @@ class Trainer:
         self.step = 0
         self.epoch = 0
         self.batch_in_epoch = 0
+        self._stop: int | None = None
         if resume_ckpt is not None:
             self._restore(resume_ckpt)
         self.logger = MetricLogger(self.out_dir, enabled=self.dist.is_main,
@@ -403,6 +459,19 @@ class Trainer:
         self.epoch = int(ckpt["data"]["epoch"])
         self.batch_in_epoch = int(ckpt["data"]["batch_in_epoch"])
         restore_rng(ckpt["rng"], self.flow_gen)
+
+    def request_stop(self, signum: int) -> None:
+        """Ask :meth:`fit` to stop after the current step, writing the checkpoint."""
+        self._stop = int(signum)
+
+    def _stop_requested(self) -> bool:
+        flag = torch.tensor([0.0 if self._stop is None else float(self._stop)],
+                            device=self.device)
+        if self.dist.distributed and torch.distributed.is_initialized():
+            torch.distributed.all_reduce(flag, op=torch.distributed.ReduceOp.MAX)
+        if flag.item() > 0 and self._stop is None:
+            self._stop = int(flag.item())
+        return flag.item() > 0
 
     def save(self) -> Path:
         """Write the checkpoint (rank 0 only; atomic)."""
@@ -539,21 +608,24 @@ class Trainer:
                     if bar is not None:
                         bar.update(1)
                         bar.set_postfix(loss=f"{loss:.4f}")
-                    if self.step % cfg.ckpt_every == 0 or self.step == total:
+                    stop = self._stop_requested()
+                    if self.step % cfg.ckpt_every == 0 or self.step == total or stop:
                         self.save()
                         self._last_ckpt_step = self.step
-                    if self.step >= limit:
+                    if self.step >= limit or stop:
                         break
                 else:
                     self.epoch += 1
                     self.batch_in_epoch = 0
+                if self._stop is not None:
+                    break
         finally:
             if bar is not None:
                 bar.close()
             self.logger.close()
         ckpt = self.ckpt_path if self.ckpt_path.is_file() else None
         return TrainResult(step=self.step, checkpoint=ckpt, metrics=self.logger.path,
-                           last_loss=last_loss)
+                           last_loss=last_loss, stopped=self._stop)
 
 
 def train(cfg: TrainConfig, resume: bool = False, **kwargs: Any) -> TrainResult:

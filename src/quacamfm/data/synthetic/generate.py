@@ -38,14 +38,15 @@ from PIL import Image
 from tqdm.auto import tqdm
 
 from quacamfm.geometry.cameras import Cameras
-from quacamfm.utils import atomic_dir
+from quacamfm.outputs import check_output_dir, staged_output
 
 from .presets import SYNTH_VERSION, SynthPreset, get_preset
 from .render import Scene, render_view, single_thread
 from .shapes import ALL_CATEGORIES, SYMMETRIC_CATEGORIES, build_scene
 from .trajectory import orbit_cameras
 
-__all__ = ["SequenceSpec", "make_sequence", "split_of", "generate_dataset", "write_jgz"]
+__all__ = ["SequenceSpec", "make_sequence", "split_of", "generate_dataset", "write_jgz",
+           "dataset_files"]
 
 
 @dataclass
@@ -158,6 +159,30 @@ def _write_sequence(root: str, preset: SynthPreset, seed: int, category: str, in
     return category, index, frames, seq
 
 
+def dataset_files(root: str | os.PathLike) -> list[str] | None:
+    """Relative paths of the files an earlier :func:`generate_dataset` wrote under ``root``
+    (from its ``synth_meta.json`` and annotations); ``None`` if ``root`` holds no synthetic
+    dataset."""
+    root = Path(root)
+    try:
+        meta = json.loads((root / "synth_meta.json").read_text(encoding="utf-8"))
+        cats = list(meta["num_sequences"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    files = ["synth_meta.json"]
+    for c in cats:
+        files += [f"{c}/frame_annotations.jgz", f"{c}/sequence_annotations.jgz",
+                  f"{c}/set_lists/set_lists_fewview_dev.json",
+                  f"{c}/set_lists/set_lists_fewview_test.json"]
+        try:
+            with gzip.open(root / c / "frame_annotations.jgz", "rt", encoding="utf-8") as fh:
+                frames = json.load(fh)
+            files += [str(f[k]["path"]) for f in frames for k in ("image", "mask")]
+        except (OSError, ValueError, KeyError, TypeError, EOFError):
+            continue
+    return files
+
+
 def _task(args):
     return _write_sequence(*args)
 
@@ -183,30 +208,36 @@ def generate_dataset(
         preset: ``"tiny"``, ``"small"``, ``"default"`` or a :class:`SynthPreset`.
         seed: non-negative integer; same seed and preset give byte-identical files.
         workers: processes rendering sequences (``1``: in this process).
-        overwrite: replace a non-empty ``out_dir`` (only once the new dataset is complete).
+        overwrite: write into a non-empty ``out_dir`` once the new dataset is complete: the
+            files of an earlier synthetic dataset there are replaced (or removed, when the new
+            one does not write them again); any other file is kept, and one the new dataset
+            would have to replace is refused before any rendering.
         progress: show a tqdm bar.
         **overrides: preset fields, or ``categories`` / ``num_sequences`` (see
             :func:`~quacamfm.data.synthetic.presets.get_preset`).
 
-    Everything is written in a temporary directory beside ``out_dir`` and renamed at the end, so
-    an interrupted run leaves nothing under ``out_dir``.
+    Everything is written in a temporary directory and published into ``out_dir`` at the end
+    (:func:`quacamfm.outputs.staged_output`), so an interrupted run leaves ``out_dir`` as it was.
     """
     p = get_preset(preset, **overrides)
     seed = _check_seed(seed)
     if int(workers) < 1:
-        raise ValueError(f"workers={workers} must be >= 1")
+        raise ValueError(f"workers={workers} (--workers) must be >= 1")
     out = Path(out_dir)
-    if out.exists():
-        if not out.is_dir():
-            raise ValueError(f"output path {out} exists and is not a directory")
-        if any(out.iterdir()) and not overwrite:
-            raise ValueError(f"output directory {out} is not empty (pass overwrite=True / "
-                             "--overwrite to replace it)")
     if not p.categories:
         raise ValueError("the preset selects no categories")
     counts = {c: p.sequences_for(c) for c in p.categories}
     tasks = [(c, j) for c in p.categories for j in range(counts[c])]
-    with atomic_dir(out) as tmp:
+    if not tasks:
+        raise ValueError(f"the preset selects no sequences ({counts}); give --num-sequences N "
+                         "with N >= 1")
+    owned = dataset_files(out) if out.is_dir() else None
+    check_output_dir(out, owned=owned, overwrite=overwrite, flag="OUT",
+                     names=["synth_meta.json"], what="synthetic dataset")
+    if out.is_dir() and any(out.iterdir()) and not overwrite:
+        raise ValueError(f"OUT {out} is not empty (an earlier synthetic dataset is replaced only "
+                         "with --overwrite; other files are kept then)")
+    with staged_output(out, owned or (), flag="OUT") as tmp:
         results: dict[str, dict[int, tuple]] = {c: {} for c in p.categories}
         bar = tqdm(total=len(tasks), desc="synth", unit="seq", disable=not progress)
         args = [(str(tmp), p, seed, c, j) for c, j in tasks]

@@ -154,6 +154,13 @@ def get_preset(preset: str | SynthPreset = "tiny", **overrides) -> SynthPreset:
         overrides["seen_categories"] = tuple(c for c in cats if c in SEEN_CATEGORIES)
         overrides["unseen_categories"] = tuple(c for c in cats if c in UNSEEN_CATEGORIES)
     n = overrides.pop("num_sequences", None)
+    if n is not None and not (isinstance(n, int) and not isinstance(n, bool) and n >= 1):
+        raise ValueError(f"num_sequences (--num-sequences) must be an integer >= 1 per "
+                         f"category, got {n!r}")
+    nf = overrides.get("num_frames")
+    if nf is not None and not (isinstance(nf, int) and not isinstance(nf, bool) and nf >= 2):
+        raise ValueError(f"num_frames (--num-frames) must be an integer >= 2 per sequence, "
+                         f"got {nf!r}")
     if n is not None:
         overrides["sequences_per_seen"] = int(n)
         overrides["sequences_per_unseen"] = int(n)
