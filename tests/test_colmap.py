@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 import torch
 
-pytest.importorskip("pycolmap")
-cv2 = pytest.importorskip("cv2")
+pytest.importorskip("pycolmap", reason="needs the colmap extra: pip install 'quacamfm[colmap]'")
+cv2 = pytest.importorskip("cv2", reason="needs the guidance extra (OpenCV): "
+                          "pip install 'quacamfm[guidance]'")
 
 from quacamfm.baselines.colmap import ColmapPredictor, resolve_frame_paths, run_colmap  # noqa: E402
 from quacamfm.evaluation.metrics import accuracy, pairwise_errors  # noqa: E402

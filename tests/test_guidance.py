@@ -21,6 +21,8 @@ from quacamfm.baselines.guidance import (
 from quacamfm.flow import PosePrior, integrate
 from quacamfm.geometry.quaternion import quat_inv, quat_log, quat_mul, rotmat_to_quat
 
+_NEEDS_CV2 = "needs the guidance extra (OpenCV): pip install 'quacamfm[guidance]'"
+
 
 def _two_view(rng, n_pts=60, rot_deg=20.0, noise_px=0.0):
     R0 = np.eye(3)
@@ -117,6 +119,7 @@ def test_guidance_improves_epipolar_error_on_toy_two_view():
 
 
 def test_zero_matches_falls_back_to_unguided():
+    pytest.importorskip("cv2", reason=_NEEDS_CV2)
     flat = torch.full((3, 3, 64, 64), 0.5)
     ms = sift_matches(flat)
     assert ms.num_pairs == 0 and ms.num_frames == 3
@@ -153,7 +156,7 @@ def test_too_few_matches_pair_is_dropped_and_bad_input_rejected():
 
 def test_sift_matches_on_shifted_texture():
     rng = np.random.default_rng(4)
-    import cv2
+    cv2 = pytest.importorskip("cv2", reason=_NEEDS_CV2)
 
     tex = cv2.GaussianBlur(rng.uniform(0, 1, (200, 200)).astype(np.float32), (0, 0), 1.5)
     tex = (tex - tex.min()) / (tex.max() - tex.min())

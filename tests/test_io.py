@@ -158,7 +158,8 @@ def test_colmap_text_is_wxyz_and_pinhole(tmp_path):
 
 
 def test_pycolmap_reads_written_model_and_we_read_pycolmap_output(tmp_path):
-    pycolmap = pytest.importorskip("pycolmap")
+    pycolmap = pytest.importorskip("pycolmap", reason="needs the colmap extra: "
+                                   "pip install 'quacamfm[colmap]'")
     named = _known()
     write_colmap_model(tmp_path / "m", named)
     rec = pycolmap.Reconstruction(str(tmp_path / "m"))

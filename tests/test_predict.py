@@ -77,7 +77,8 @@ def test_exports_written_and_read_back(export, folder):
     assert (out / "colmap" / "points3D.txt").read_text().strip().startswith("#") or \
         (out / "colmap" / "points3D.txt").read_text().strip() == ""
     # pycolmap, an independent reader, finds N images with our poses
-    pycolmap = pytest.importorskip("pycolmap")
+    pycolmap = pytest.importorskip("pycolmap", reason="needs the colmap extra: "
+                                   "pip install 'quacamfm[colmap]'")
     rec = pycolmap.Reconstruction(str(out / "colmap"))
     assert rec.num_images() == n
     R_exp = res.cameras.cameras.R_cam_from_world

@@ -472,12 +472,20 @@ def predict_folder(
                                     "relative rotations in the other hypotheses around the "
                                     "medoid's (degrees)") if k > 1 else "absent (K = 1)",
             }})
-        write_cameras(tmp / "colmap", named, fmt="colmap")
+        spaced = [nm for nm in names if any(c.isspace() for c in nm)]
+        if spaced:  # only COLMAP's text format cannot hold them: the other exports are written
+            import warnings
+
+            warnings.warn(f"colmap/ is not written: COLMAP text models cannot hold image names "
+                          f"with whitespace ({spaced[:3]}); rename those photos to get it",
+                          stacklevel=2)
+        else:
+            write_cameras(tmp / "colmap", named, fmt="colmap")
         rel = os.path.relpath(folder.folder.resolve(), out.resolve())
         from quacamfm.io.nerfstudio import write_transforms_json
 
         write_transforms_json(tmp / "transforms.json", named, image_dir=rel.replace(os.sep, "/"))
-        files += ["cameras.json", "colmap/", "transforms.json"]
+        files += ["cameras.json", *([] if spaced else ["colmap/"]), "transforms.json"]
 
         from quacamfm.viz.viewer import thumbnail_data_uri, write_viewer
 

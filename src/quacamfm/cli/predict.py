@@ -42,12 +42,16 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         help="predict the cameras of a folder of photos; write COLMAP, transforms.json, JSON, "
         "an offline 3-D viewer and figures",
         description="Predict camera poses for a folder of photos with a trained QuacamFM model "
-        "and write the exports atomically under --out (nothing is half-written on failure).",
+        "and write the exports under --out (nothing is half-written on failure; only files "
+        "an earlier export wrote are ever replaced).",
     )
     p.add_argument("photos", help="folder of photos (.jpg .png ...; or one with images/)")
     p.add_argument("--out", required=True, help="export folder")
     p.add_argument("--overwrite", action="store_true",
-                   help="replace a non-empty --out that is not an earlier export")
+                   help="write into a non-empty --out that is not an earlier export (its files "
+                   "are kept; a file of the same name as an export is never replaced unless an "
+                   "earlier export wrote it). An --out that is, contains or lies inside the "
+                   "photo folder, its ground truth or the checkpoint is always refused")
     add_common_options(p)
     return p
 

@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import csv
 import os
+import warnings
 from pathlib import Path
 from typing import Any
 
+from quacamfm.extras import MissingExtraError, require
 from quacamfm.utils import atomic_path
 
 __all__ = ["MetricLogger"]
@@ -41,11 +43,14 @@ class MetricLogger:
             else:
                 self._truncate(resume_step)
         if tensorboard:
-            try:
+            try:  # optional: without it, a one-line notice saying how to get it
+                require("tensorboard", "tensorboard", "TensorBoard logging (tensorboard=True)")
                 from torch.utils.tensorboard import SummaryWriter
-            except Exception:  # tensorboard is optional
-                SummaryWriter = None
-            if SummaryWriter is not None:
+            except MissingExtraError as exc:
+                warnings.warn(f"{exc}; metrics still go to {self.path}", stacklevel=2)
+            except Exception:  # noqa: BLE001 - a broken install must not stop training
+                pass
+            else:
                 self._tb = SummaryWriter(str(Path(run_dir) / "tb"))
 
     def _truncate(self, resume_step: int) -> None:
