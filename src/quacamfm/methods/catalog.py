@@ -134,19 +134,17 @@ def load_checkpoint(
 ) -> tuple[PoseModel, TrainConfig]:
     """Rebuild the model of a run for evaluation / prediction.
 
-    ``path`` is a run directory or a checkpoint file. The config is the run's
-    (:func:`~quacamfm.models.checkpoint.checkpoint_config`); the EMA weights are loaded when
+    ``path`` is a run directory or a checkpoint file. The config is a directory's
+    ``config.json``, a file's own copy (:func:`~quacamfm.models.checkpoint.checkpoint_config`);
+    the EMA weights are loaded when
     present (and ``use_ema``), else the raw ones, strictly. The model is returned in eval mode.
     With ``build_backbone=False`` the backbone is skipped (cached features) and its weights are
     ignored.
     """
+    given = path
     path = resolve_checkpoint_path(path)
     ckpt = read_checkpoint(path, map_location)
-    try:
-        cfg = checkpoint_config(path, ckpt)
-    except (KeyError, TypeError) as exc:
-        raise ValueError(f"checkpoint {path}: its config cannot be read by this version of "
-                         f"quacamfm ({type(exc).__name__}: {exc})") from exc
+    cfg = checkpoint_config(given, path, ckpt)
     check_model_config(ckpt, cfg, path)
     model = build_model(cfg.model, build_backbone=build_backbone)
     sd, what = weights_to_load(ckpt, use_ema)

@@ -75,11 +75,19 @@ def read_checkpoint(path: str | os.PathLike, map_location: str | torch.device = 
     return ckpt
 
 
-def checkpoint_config(path: str | os.PathLike, ckpt: dict) -> TrainConfig:
-    """The run's config: ``config.json`` beside the checkpoint (the run directory's resolved
-    config), falling back to the copy inside it."""
+def checkpoint_config(given: str | os.PathLike, path: str | os.PathLike,
+                      ckpt: dict) -> TrainConfig:
+    """The config of a checkpoint: for a run *directory* (``given``), its ``config.json`` (else
+    the copy inside the checkpoint); for a *file*, always the copy inside it (a ``config.json``
+    lying beside a file never overrides it, so two exports in one folder each load with their
+    own). ``path`` is the resolved checkpoint file."""
     cfg_path = Path(path).parent / CONFIG_NAME
-    return load_config(cfg_path) if cfg_path.is_file() else TrainConfig.from_dict(ckpt["config"])
+    if Path(given).is_dir() and cfg_path.is_file():
+        return load_config(cfg_path)
+    try:
+        return TrainConfig.from_dict(ckpt["config"])
+    except (KeyError, TypeError, ValueError) as e:
+        raise ValueError(f"checkpoint {path}: the config inside is invalid: {e}") from e
 
 
 def weights_to_load(ckpt: dict, use_ema: bool = True) -> tuple[dict, str]:

@@ -10,9 +10,13 @@ the same directory, then ``os.replace``) is a dict::
      "optimizer": ..., "scheduler": ..., "scaler": ... | None,
      "rng": {"torch", "cuda", "numpy", "python", "flow"}}
 
-The resolved config is also written beside it as ``config.json``. Reading and validation are
-:mod:`quacamfm.models.checkpoint`; rebuilding the model is :func:`quacamfm.methods.load_checkpoint`
-(re-exported here).
+The resolved config is also written beside it as ``config.json`` (the run directory's
+config). An exported inference checkpoint (:func:`export_inference_checkpoint`) is one
+self-contained file with no ``config.json`` beside it. Loading a run *directory* reads
+``<dir>/config.json``; a *file*, always the config inside the file (a ``config.json`` lying
+beside a file never overrides it, so two exports in one folder each load with their own
+config). Reading and validation are :mod:`quacamfm.models.checkpoint`; rebuilding the model is
+:func:`quacamfm.methods.load_checkpoint` (re-exported here).
 """
 
 from __future__ import annotations
@@ -38,6 +42,7 @@ from quacamfm.models.checkpoint import (
     resolve_checkpoint_path,
     weights_to_load,
 )
+from quacamfm.outputs import check_output_file
 from quacamfm.utils import atomic_path
 
 __all__ = [
@@ -88,14 +93,17 @@ def restore_rng(state: dict[str, Any], flow_generator: torch.Generator | None = 
         flow_generator.set_state(state["flow"])
 
 
-def save_checkpoint(path: str | os.PathLike, state: dict[str, Any], cfg: TrainConfig) -> Path:
-    """Write ``state`` (see the module docstring) atomically, and ``config.json`` beside it."""
+def save_checkpoint(path: str | os.PathLike, state: dict[str, Any], cfg: TrainConfig,
+                    write_config: bool = True) -> Path:
+    """Write ``state`` (see the module docstring) atomically, and (``write_config``)
+    ``config.json`` beside it."""
     path = Path(path)
     full = {"format": FORMAT, "version": VERSION, "config": cfg.to_dict(), **state}
     missing = [k for k in REQUIRED_KEYS if k not in full]
     if missing:
         raise ValueError(f"checkpoint state for {path} lacks {missing}")
-    save_config(cfg, path.parent / CONFIG_NAME)
+    if write_config:
+        save_config(cfg, path.parent / CONFIG_NAME)
     with atomic_path(path) as tmp:
         torch.save(full, tmp)
     return path
@@ -114,10 +122,15 @@ def export_inference_checkpoint(
     optionally in float16 (the feature-standardisation statistics stay float32), with the
     resolved config; drops the optimiser, scheduler and RNG
     states. The result loads with :func:`load_checkpoint` (float16 weights are cast back to the
-    model's float32 parameters) but cannot be resumed. Written atomically, ``config.json``
-    beside it.
+    model's float32 parameters) but cannot be resumed. Written atomically as one self-contained
+    file (the config inside it; nothing is written beside it). ``dst`` must be a file name: an
+    existing file is replaced only if it is an earlier export (``ValueError`` otherwise, and
+    for a folder or the source itself), checked before the source is read.
     """
     src = resolve_checkpoint_path(src)
+    dst = Path(dst)
+    check_output_file(dst, inputs=[src], replaceable=_is_export(dst), overwrite_flag=None,
+                      example="model.pt")
     ckpt = read_checkpoint(src)
     cfg = TrainConfig.from_dict(ckpt["config"])
     sd, _ = weights_to_load(ckpt)
@@ -135,4 +148,14 @@ def export_inference_checkpoint(
         "inference_only": True,
         "exported_from": str(src),
     }
-    return save_checkpoint(Path(dst), state, cfg)
+    return save_checkpoint(dst, state, cfg, write_config=False)
+
+
+def _is_export(path: Path) -> bool:
+    """Whether ``path`` is a file :func:`export_inference_checkpoint` wrote."""
+    if not path.is_file():
+        return False
+    try:
+        return bool(read_checkpoint(path).get("inference_only"))
+    except (ValueError, OSError):
+        return False
