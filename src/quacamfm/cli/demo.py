@@ -2,7 +2,7 @@
 
 Renders a few seeded synthetic sequences, predicts them with the embedded checkpoint (or
 ``--checkpoint``), scores them and writes the viewer and figures; with ``--photos`` runs
-``quacamfm predict`` on that folder instead. See :mod:`quacamfm.demo`.
+``quacamfm predict`` on that folder instead. See :mod:`quacamfm.app.demo`.
 """
 
 from __future__ import annotations
@@ -33,7 +33,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def run(args: argparse.Namespace) -> int:
-    from quacamfm.demo import run_demo
+    from quacamfm.app.demo import run_demo
 
     from .predict import print_result
 

@@ -2,7 +2,7 @@
 
 Writes ``OUT/cameras.json`` (project JSON), ``OUT/colmap/``, ``OUT/transforms.json``,
 ``OUT/viewer.html`` (offline 3-D viewer of the flow), ``OUT/figures/*.png`` and, when the folder
-has ground truth, ``OUT/score.json`` (both protocols). See :mod:`quacamfm.predict`.
+has ground truth, ``OUT/score.json`` (both protocols). See :mod:`quacamfm.app.predict`.
 """
 
 from __future__ import annotations
@@ -15,8 +15,8 @@ __all__ = ["add_parser", "run", "add_common_options"]
 def add_common_options(p: argparse.ArgumentParser) -> None:
     """Options shared by ``predict`` and ``demo``."""
     p.add_argument("--checkpoint", default=None, metavar="RUN_DIR_or_FILE",
-                   help="training run directory or checkpoint file (default: the embedded "
-                   "checkpoint in quacamfm/assets)")
+                   help="training run directory or checkpoint file for the methods given "
+                   "without one (default: the embedded checkpoint in quacamfm/assets)")
     p.add_argument("--hypotheses", "-K", type=int, default=1, metavar="K",
                    help="pose hypotheses per method; K > 1 adds a per-camera uncertainty and "
                    "exports their consensus (see --aggregate) (default 1)")
@@ -28,10 +28,12 @@ def add_common_options(p: argparse.ArgumentParser) -> None:
                    help="ODE solver (default euler, the paper's)")
     p.add_argument("--seed", type=int, default=0, help="seed of the prior draw (default 0)")
     p.add_argument("--device", default="cpu", help="cpu or cuda[:i] (default cpu)")
-    p.add_argument("--method", action="append", default=None, metavar="NAME[=CHECKPOINT]",
-                   help="method to run: quacamfm, quacamfm-lerp or a registered model method; "
-                   "NAME alone uses --checkpoint. Repeat to compare methods side by side in the "
-                   "viewer (the first is exported). Default: quacamfm")
+    p.add_argument("--method", action="append", default=None, metavar="[LABEL=]NAME[:ARG]",
+                   help="method to run, as for `quacamfm eval` (`quacamfm methods` lists the "
+                   "catalog: quacamfm, quacamfm-guided, colmap, ...); a checkpoint method "
+                   "without :CHECKPOINT uses --checkpoint. Repeat to compare methods side by "
+                   "side in the viewer (the first is exported). Default: the method the "
+                   "checkpoint holds")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--debug", action="store_true", help="show tracebacks of errors")
 
@@ -57,19 +59,19 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def print_result(res) -> None:
-    from quacamfm.predict import format_score
+    from quacamfm.app.predict import format_score
 
     if res.score is not None:
         print(format_score(res.score))
     for r in res.runs:
-        print(f"{r.label}: {len(res.names)} cameras, K = {r.R.shape[0]}, "
-              f"{r.time_s:.2f} s (encode + flow)")
+        print(f"{r.label}: {int(r.posed.sum())} of {len(r.posed)} cameras posed, K = "
+              f"{r.prediction.num_hypotheses}, {r.time_s:.2f} s")
     print(f"wrote {res.out}/: " + ", ".join(res.files))
     print(f"open {res.out / 'viewer.html'} in a browser (works offline)")
 
 
 def run(args: argparse.Namespace) -> int:
-    from quacamfm.predict import predict_folder
+    from quacamfm.app.predict import predict_folder
 
     res = predict_folder(
         args.photos, args.out, checkpoint=args.checkpoint, methods=args.method,

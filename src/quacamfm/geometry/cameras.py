@@ -250,3 +250,19 @@ class Cameras:
         out[..., :3, 3] = self.t_cam_from_world
         out[..., 3, 3] = 1.0
         return out
+
+
+def crop_to_original_intrinsics(
+    focal_crop: torch.Tensor, principal_crop: torch.Tensor, crop_size: int,
+    original_hw: torch.Tensor,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Map intrinsics of the centred square crop (side ``crop_size`` px) back to the original
+    photo ``(H, W)``: with ``m = min(H, W)``, ``f = f_crop m / S`` and
+    ``p = p_crop m / S + ((W - m) / 2, (H - m) / 2)``. Shapes ``(N, 2)``, float64."""
+    hw = torch.as_tensor(original_hw, dtype=torch.float64)
+    m = hw.min(dim=-1).values[:, None]
+    s = m / float(crop_size)
+    offset = torch.stack([(hw[:, 1] - m[:, 0]) / 2, (hw[:, 0] - m[:, 0]) / 2], -1)
+    f = torch.as_tensor(focal_crop, dtype=torch.float64) * s
+    p = torch.as_tensor(principal_crop, dtype=torch.float64) * s + offset
+    return f, p

@@ -121,8 +121,10 @@ def read_quacamfm_json(path: str | Path) -> NamedCameras:
     return validated(named, path)
 
 
-def write_quacamfm_json(path: str | Path, named: NamedCameras) -> Path:
-    """Write ``named`` as ``quacamfm-cameras`` v1 JSON (atomically)."""
+def write_quacamfm_json(path: str | Path, named: NamedCameras,
+                        facts: dict | None = None) -> Path:
+    """Write ``named`` as ``quacamfm-cameras`` v1 JSON (atomically); ``facts`` are extra
+    top-level entries (e.g. ``{"prediction": {...}}``, how the cameras were made)."""
     path = Path(path)
     validate_named(named, path)
     cams = named.cameras.to(torch.float64)
@@ -142,5 +144,5 @@ def write_quacamfm_json(path: str | Path, named: NamedCameras) -> Path:
             entry["uncertainty_deg"] = float(named.uncertainty_deg[i])
         out.append(entry)
     atomic_write_json(path, {"format": FORMAT_NAME, "version": FORMAT_VERSION,
-                             "conventions": CONVENTIONS, "cameras": out})
+                             "conventions": CONVENTIONS, **(facts or {}), "cameras": out})
     return path

@@ -51,6 +51,7 @@ __all__ = [
     "build_predictor",
     "build_model",
     "load_checkpoint",
+    "checkpoint_method",
     "describe_methods",
 ]
 
@@ -160,6 +161,14 @@ def load_checkpoint(
     load_state_strict(model, sd, path, what)
     model.to(map_location).eval()
     return model, cfg
+
+
+def checkpoint_method(path: str | os.PathLike) -> str:
+    """The catalog name of the model a checkpoint (run directory or file) holds, read from its
+    config without building the model."""
+    given = path
+    path = resolve_checkpoint_path(path)
+    return method_of_config(checkpoint_config(given, path, read_checkpoint(path)).model)
 
 
 def _load_for(spec: MethodSpec, arg: str, device: str) -> tuple[PoseModel, str, dict]:

@@ -3,15 +3,17 @@
 Without ``photos``: renders a few small synthetic sequences (the embedded ray caster,
 :func:`quacamfm.data.synthetic.make_sequence` + :func:`~quacamfm.data.synthetic.render_view`,
 seeded), writes each as a photo folder with its ground truth (``transforms.json``), predicts
-it with the embedded checkpoint (or ``checkpoint``) through :func:`quacamfm.predict.predict_folder`,
+it with the embedded checkpoint (or ``checkpoint``) through
+:func:`quacamfm.app.predict.predict_folder`,
 scores it with both protocols and writes the viewer and figures. Layout::
 
     OUT/data/<sequence>/images/*.jpg + transforms.json     the rendered inputs and ground truth
     OUT/<sequence>/                                         predict exports (viewer.html, ...)
     OUT/summary.json                                        per-sequence and mean metrics
 
-Everything is written into a temporary directory beside ``OUT`` and renamed at the end.
-With ``photos`` it is ``predict_folder(photos, OUT)``.
+Everything is written into a staging folder and published into ``OUT`` at the end
+(:func:`quacamfm.outputs.staged_output`): only files an earlier demo wrote (listed in its
+``summary.json``) are ever replaced. With ``photos`` it is ``predict_folder(photos, OUT)``.
 """
 
 from __future__ import annotations
@@ -19,6 +21,16 @@ from __future__ import annotations
 import time
 from pathlib import Path
 from typing import Any
+
+from PIL import Image
+
+from quacamfm.data.synthetic import get_preset, make_sequence, render_view
+from quacamfm.data.synthetic.shapes import ALL_CATEGORIES
+from quacamfm.io import NamedCameras, write_cameras
+from quacamfm.outputs import check_output_dir, list_files, staged_output
+from quacamfm.utils import atomic_write_json, read_json
+
+from .predict import method_specs, predict_folder
 
 __all__ = ["DEMO_CATEGORIES", "write_demo_sequences", "run_demo"]
 
@@ -39,12 +51,6 @@ def write_demo_sequences(
 
     The image size defaults to the ``default`` synthetic preset's; scenes are drawn with seed
     ``seed + DEMO_SCENE_SEED_OFFSET`` so that they are held out from the training data."""
-    from PIL import Image
-
-    from quacamfm.data.synthetic import get_preset, make_sequence, render_view
-    from quacamfm.data.synthetic.shapes import ALL_CATEGORIES
-    from quacamfm.io import NamedCameras, write_cameras
-
     if not 1 <= int(num_sequences) <= 20:
         raise ValueError(f"num_sequences must be in 1..20, got {num_sequences}")
     if not 2 <= int(num_frames) <= 30:
@@ -93,9 +99,6 @@ def run_demo(
 ) -> dict[str, Any]:
     """Run the demo (see the module docstring); returns the summary dict (also written to
     ``OUT/summary.json`` for the synthetic demo)."""
-    from quacamfm.predict import _relax_permissions, parse_method, predict_folder
-    from quacamfm.utils import atomic_dir, atomic_write_json
-
     out = Path(out)
     kw = dict(checkpoint=checkpoint, methods=methods, hypotheses=hypotheses, steps=steps,
               solver=solver, seed=seed, device=device, progress=progress, aggregate=aggregate)
@@ -103,16 +106,14 @@ def run_demo(
         res = predict_folder(photos, out, overwrite=overwrite, **kw)
         return {"out": str(out), "photos": str(photos), "viewer": str(out / "viewer.html"),
                 "score": res.score, "results": [res]}
-    if out.exists() and (not out.is_dir() or (any(out.iterdir()) and not overwrite
-                                              and not (out / "summary.json").is_file())):
-        raise ValueError(f"output directory {out} exists, is not empty and is not an earlier "
-                         "demo; pass --overwrite to replace it")
-    for spec in methods or ["auto"]:  # fail on a missing checkpoint before rendering
-        parse_method(spec, checkpoint)
+    owned = _owned(out)
+    check_output_dir(out, owned=owned, names=["summary.json"], overwrite=overwrite,
+                     what="`quacamfm demo` output")
+    method_specs(methods, checkpoint, int(hypotheses), aggregate)  # bad specs fail before work
     t0 = time.perf_counter()
     rows = []
     results = []
-    with atomic_dir(out) as tmp:
+    with staged_output(out, owned or ()) as tmp:
         folders = write_demo_sequences(tmp / "data", num_sequences, num_frames, seed)
         for d in folders:
             res = predict_folder(d, tmp / d.name, **kw)
@@ -134,9 +135,18 @@ def run_demo(
                    "hypotheses": int(hypotheses), "aggregate": aggregate, "steps": int(steps),
                    "solver": solver,
                    "checkpoint": str(results[0].runs[0].checkpoint), "sequences": rows,
-                   "mean": mean, "time_s": time.perf_counter() - t0}
+                   "mean": mean, "time_s": time.perf_counter() - t0,
+                   "written": sorted([*list_files(tmp), "summary.json"])}
         atomic_write_json(tmp / "summary.json", summary)
-        _relax_permissions(tmp)
     summary["out"] = str(out)
     summary["results"] = results
     return summary
+
+
+def _owned(out: Path) -> list[str] | None:
+    """Files an earlier demo in ``out`` wrote (its ``summary.json`` manifest), else None."""
+    try:
+        written = read_json(out / "summary.json").get("written") if out.is_dir() else None
+    except (ValueError, FileNotFoundError, AttributeError):
+        return None
+    return [str(f) for f in written] if isinstance(written, list) else None

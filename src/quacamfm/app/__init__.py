@@ -1,0 +1,1 @@
+"""The application: ``predict`` (a folder of photos to cameras), its exports, and the demo."""

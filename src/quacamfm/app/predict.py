@@ -1,0 +1,399 @@
+"""Predict the cameras of a folder of photos and write every export (``quacamfm predict``).
+
+:func:`predict_folder` reads a folder of photos with :class:`~quacamfm.data.photos.PhotoFolder`,
+builds each method from the catalog (:func:`quacamfm.methods.build_predictor`, the same
+``[LABEL=]NAME[:ARG]`` specs as ``eval``; a checkpoint method given without ``:CHECKPOINT`` uses
+``--checkpoint`` or the embedded model), runs it with K hypotheses (recording the flow when the
+method declares it can, ``Predictor.can_record``), and writes the exports of
+:mod:`quacamfm.app.exports` **safely**: into a staging folder published into ``OUT`` only once
+complete (:func:`quacamfm.outputs.staged_output`); a file in ``OUT`` is replaced only if an
+earlier export wrote it, and an ``OUT`` that is, contains or lies inside an input (the photos,
+their ground truth, a checkpoint) is refused.
+
+With K > 1 each method runs as ``consensus:<method>`` (every hypothesis aligned onto the medoid
+and averaged) or ``medoid:<method>`` (``aggregate``); ``uncertainty_deg`` is each camera's spread
+around the medoid. Poses are ``cam_from_world`` in OpenCV axes, quaternions XYZW, re-expressed so
+that the first posed camera is the identity (the translation scale is the method's, arbitrary).
+Cameras a method could not pose (COLMAP's unregistered images) are left out of the export and
+named in ``prediction.json``. Intrinsics are **not predicted** by the learned methods: the
+exported focal length / principal point are those the model was given (the ground truth's when
+present, else ``focal_guess * max(H, W)`` with the centre as principal point), mapped back to the
+original photo size.
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import roma
+import torch
+from tqdm.auto import tqdm
+
+from quacamfm.data.photos import PhotoFolder
+from quacamfm.evaluation.score import format_table, score_named
+from quacamfm.flow import SolverMethod
+from quacamfm.geometry.cameras import Cameras, crop_to_original_intrinsics
+from quacamfm.geometry.canonical import to_reference_frame
+from quacamfm.inference.predictor import Prediction, Predictor
+from quacamfm.io import NamedCameras
+from quacamfm.methods import build_predictor, checkpoint_method, parse_method_spec
+from quacamfm.models.base import check_num_hypotheses
+from quacamfm.outputs import check_output_dir, list_files, staged_output
+from quacamfm.utils import read_json
+
+from . import exports
+from .assets import default_checkpoint
+
+__all__ = [
+    "AGGREGATES",
+    "SOLVERS",
+    "MethodRun",
+    "PredictResult",
+    "predict_folder",
+    "format_score",
+    "owned_files",
+    "method_specs",
+]
+
+SOLVERS = tuple(m.value for m in SolverMethod)
+#: how the exported cameras are chosen from K > 1 hypotheses (a wrapper of the catalog)
+AGGREGATES = ("consensus", "medoid")
+_EXPORT_MARKERS = ("cameras.json", "prediction.json")
+#: files every export writes (checked against foreign files before any work)
+_EXPORT_FILES = ("cameras.json", "colmap/cameras.txt", "colmap/images.txt",
+                 "colmap/points3D.txt", "transforms.json", "viewer.html", "prediction.json")
+
+
+@dataclass
+class MethodRun:
+    """One method's result on the folder. Rotations cam_from_world, OpenCV axes, float64.
+
+    Attributes:
+        label: table / viewer label; spec: the method spec run; checkpoint: its file (or None).
+        prediction: the predictor's output (K hypotheses, the aggregate first when K > 1).
+        posed: ``(N,)`` bool, cameras the method gave a pose.
+        R_export: ``(M, 3, 3)``, t_export: ``(M, 3)`` the exported cameras (the posed ones,
+            the first of them the identity).
+        spread_deg: ``(N,)`` per-camera spread around the medoid (K > 1) or None.
+        R_traj: ``(T, N, 3, 3)``, t_traj: ``(T, N, 3)`` the recorded path of the exported
+            hypothesis, its last state the exported cameras (T = 1 when not recorded).
+        selection: ``"consensus"``, ``"medoid"`` or ``"single"``; time_s: wall time of the method.
+    """
+
+    label: str
+    spec: str
+    checkpoint: str | None
+    prediction: Prediction
+    posed: torch.Tensor
+    R_export: torch.Tensor
+    t_export: torch.Tensor
+    spread_deg: torch.Tensor | None
+    R_traj: torch.Tensor
+    t_traj: torch.Tensor
+    selection: str
+    time_s: float
+    config: dict = field(default_factory=dict)
+
+
+@dataclass
+class PredictResult:
+    """What :func:`predict_folder` wrote and computed."""
+
+    out: Path
+    names: list[str]
+    cameras: NamedCameras  # the first method's exported cameras
+    runs: list[MethodRun]
+    score: dict | None
+    files: list[str]
+    time_s: float
+
+
+def owned_files(out: Path) -> list[str] | None:
+    """Relative paths of the files an earlier export in ``out`` wrote (its ``prediction.json``
+    manifest); ``None`` when ``out`` holds no earlier export."""
+    if not all((out / m).is_file() for m in _EXPORT_MARKERS):
+        return None
+    try:
+        facts = read_json(out / "prediction.json")
+    except ValueError:
+        return None
+    if not isinstance(facts, dict):
+        return None
+    if isinstance(facts.get("written"), list):
+        return [str(f) for f in facts["written"]]
+    files = [str(f) for f in facts.get("files", [])]  # exports written before "written"
+    return ([f for f in files if not f.endswith("/")]
+            + [f"{d}{n}" for d in files if d.endswith("/")
+               for n in ("cameras.txt", "images.txt", "points3D.txt")])
+
+
+def method_specs(methods: list[str] | None, checkpoint: str | Path | None, hypotheses: int,
+                 aggregate: str) -> tuple[list[str], Path]:
+    """The catalog specs to run and the default checkpoint. No ``methods``: the method the
+    checkpoint holds. With K > 1 a spec that is not already a wrapper gets ``aggregate:``."""
+    ck = Path(checkpoint) if checkpoint is not None else default_checkpoint()
+    if not ck.exists():
+        raise FileNotFoundError(f"--checkpoint not found: {ck}")
+    specs = list(methods) if methods else [checkpoint_method(ck)]
+    out = []
+    for s in specs:
+        label, name, arg = parse_method_spec(s)
+        if hypotheses > 1 and name not in AGGREGATES:
+            s = f"{label}={aggregate}:{name}" + (f":{arg}" if arg else "")
+        out.append(s)
+    return out, ck
+
+
+def _checkpoints(pred: Predictor) -> list[str]:
+    out, p = [], pred
+    while p is not None:
+        if p.config.get("checkpoint"):
+            out.append(str(p.config["checkpoint"]))
+        p = getattr(p, "inner", None)
+    return out
+
+
+def _run(pred: Predictor, spec: str, item: dict[str, Any], k: int, seed: int, device: str,
+         selection: str) -> MethodRun:
+    gen = torch.Generator(device=torch.device(device)).manual_seed(int(seed))
+    t0 = time.perf_counter()
+    p = pred.predict(item, k, gen, record=pred.can_record)
+    elapsed = time.perf_counter() - t0
+    R = p.R_cam_from_world[0].to(torch.float64)
+    t = p.t_cam_from_world[0].to(torch.float64)
+    posed = p.valid[0] & torch.isfinite(R).flatten(1).all(-1) & torch.isfinite(t).all(-1)
+    if not posed.any():
+        raise RuntimeError(f"method {pred.name!r} gave no camera a pose (e.g. COLMAP could not "
+                           "reconstruct these photos)")
+    ref = int(torch.nonzero(posed)[0])
+    R_all, t_all = to_reference_frame(torch.where(posed[:, None, None], R, torch.eye(3).double()),
+                                      torch.where(posed[:, None], t, 0.0), ref=ref)
+    R_all = roma.special_procrustes(R_all)  # float32 model output -> exact rotations
+    spread = p.extra.get("spread_deg")
+    spread = None if spread is None or k == 1 else torch.as_tensor(spread, dtype=torch.float64)
+    if p.R_traj is not None:
+        R_traj = roma.special_procrustes(p.R_traj[:, 0].to(torch.float64))
+        t_traj = p.t_traj[:, 0].to(torch.float64).clone()
+        R_traj[-1], t_traj[-1] = R_all, t_all
+    else:
+        R_traj, t_traj = R_all[None], t_all[None]
+    ckpts = _checkpoints(pred)
+    return MethodRun(pred.name, spec, ckpts[0] if ckpts else None, p, posed, R_all[posed],
+                     t_all[posed], spread, R_traj, t_traj, selection, elapsed, dict(pred.config))
+
+
+def _folder_label(folder: Path) -> str:
+    return f"{folder.parent.name}/{folder.name}" if folder.name == "images" else folder.name
+
+
+def _check_options(hypotheses, steps, solver, aggregate, device) -> None:
+    check_num_hypotheses(hypotheses)
+    if isinstance(steps, bool) or int(steps) != steps or steps < 1:
+        raise ValueError(f"--steps must be a positive integer, got {steps!r}")
+    if solver not in SOLVERS:
+        raise ValueError(f"--solver must be one of {SOLVERS}, got {solver!r}")
+    if aggregate not in AGGREGATES:
+        raise ValueError(f"--aggregate must be one of {AGGREGATES}, got {aggregate!r}")
+    if str(device).startswith("cuda") and not torch.cuda.is_available():
+        raise ValueError(f"--device {device}: CUDA is not available on this machine")
+    if str(device) != "cpu" and not str(device).startswith("cuda"):
+        raise ValueError(f"--device must be 'cpu' or 'cuda[:i]', got {device!r}")
+
+
+def predict_folder(
+    photos: str | Path,
+    out: str | Path,
+    checkpoint: str | Path | None = None,
+    methods: list[str] | None = None,
+    hypotheses: int = 1,
+    steps: int = 30,
+    solver: str = "euler",
+    seed: int = 0,
+    device: str = "cpu",
+    progress: bool = True,
+    overwrite: bool = False,
+    aggregate: str = "consensus",
+    max_side: int = 1024,
+    focal_guess: float = 1.2,
+    thumb_px: int = 96,
+    write_figures: bool = True,
+) -> PredictResult:
+    """Predict the cameras of the photos in ``photos`` and write the exports under ``out``.
+
+    Args:
+        photos: folder of photos (see :class:`~quacamfm.data.photos.PhotoFolder`).
+        out: export folder: absent, empty or an earlier export (``overwrite``: any folder;
+            its files that no earlier export wrote are kept and never replaced). Refused when
+            it is, contains or lies inside the photo folder, its ground truth or a checkpoint.
+        checkpoint: run directory or checkpoint file used by checkpoint methods given without
+            one; default the embedded model.
+        methods: catalog specs ``[LABEL=]NAME[:ARG]`` (``quacamfm methods``); default the
+            method the checkpoint holds. The first is exported; all are shown in the viewer
+            and scored.
+        hypotheses: K samples per method (K > 1: per-camera uncertainty, and the exported
+            cameras chosen by ``aggregate``: ``"consensus"`` or ``"medoid"``).
+        steps, solver, seed, device: flow integration and randomness.
+        progress: tqdm bar on stderr.
+    Raises:
+        FileNotFoundError / ValueError naming the folder, photo, checkpoint or value at fault;
+        nothing is written then.
+    """
+    t_start = time.perf_counter()
+    photos, out = Path(photos), Path(out)
+    _check_options(hypotheses, steps, solver, aggregate, device)
+    k = int(hypotheses)
+    probe = PhotoFolder(photos, image_size=1, max_side=max_side, focal_guess=focal_guess)
+    specs, default_ck = method_specs(methods, checkpoint, k, aggregate)
+    labels = [parse_method_spec(s)[0] for s in specs]
+    if len(set(labels)) != len(labels):
+        raise ValueError(f"each method may be given once, got {labels}")
+
+    bar = tqdm(total=len(specs) * 2 + 2, desc="predict", unit="stage", disable=not progress)
+    preds = []
+    for s in specs:
+        bar.set_postfix_str(f"load {parse_method_spec(s)[0]}")
+        preds.append(build_predictor(s, default_checkpoint=default_ck, device=device,
+                                     steps=int(steps), solver=solver))
+        bar.update(1)
+    inputs = [probe.folder, probe.gt_source, photos] + [c for p in preds for c in _checkpoints(p)]
+    owned = owned_files(out) if out.is_dir() else None
+    check_output_dir(out, inputs=inputs, owned=owned, names=_EXPORT_FILES, overwrite=overwrite,
+                     what="`quacamfm predict` export")
+
+    bar.set_postfix_str("photos")
+    sizes = [p.image_size for p in preds if p.image_size is not None]
+    items: dict[int, dict] = {}
+    folders: dict[int, PhotoFolder] = {}
+    for size in sizes or [224]:
+        if size not in items:
+            folders[size] = PhotoFolder(photos, image_size=size, max_side=max(max_side, size),
+                                        focal_guess=focal_guess, allow_partial_gt=True)
+            items[size] = folders[size][0]
+    size0 = (sizes or [224])[0]
+    bar.update(1)
+    selection = aggregate if k > 1 else "single"
+    runs: list[MethodRun] = []
+    for s, pred in zip(specs, preds):
+        bar.set_postfix_str(f"run {pred.name}")
+        item = items[pred.image_size if pred.image_size is not None else size0]
+        runs.append(_run(pred, s, item, k, seed, device, selection))
+        bar.update(1)
+
+    first, folder = items[size0], folders[size0]
+    paths = [Path(p) for p in first["paths"]]
+    all_names = [p.name for p in paths]
+    main = runs[0]
+    keep = main.posed
+    names = [nm for nm, ok in zip(all_names, keep.tolist()) if ok]
+    paths = [p for p, ok in zip(paths, keep.tolist()) if ok]
+    ohw = first["original_hw"].to(torch.float64)
+    focal, principal = crop_to_original_intrinsics(
+        first["focal_px"], first["principal_px"], int(first["images"].shape[-1]), ohw)
+
+    def named_of(run: MethodRun, with_spread: bool = False) -> NamedCameras:
+        m = run.posed
+        cams = Cameras(run.R_export, run.t_export, focal[m], principal[m], ohw[m])
+        unc = run.spread_deg[m] if with_spread and run.spread_deg is not None else None
+        return NamedCameras([nm for nm, ok in zip(all_names, m.tolist()) if ok], cams,
+                            uncertainty_deg=unc)
+
+    named = named_of(main, with_spread=True)
+    gt_named = folder.partial_ground_truth  # ground truth of some photos only: scores those
+    if "R_cam_from_world" in first:
+        gt_named = NamedCameras(all_names, Cameras(
+            torch.as_tensor(first["R_cam_from_world"], dtype=torch.float64),
+            torch.as_tensor(first["t_cam_from_world"], dtype=torch.float64), focal, principal,
+            ohw))
+    score = None
+    if gt_named is not None:
+        score = {"gt_source": str(folder.gt_source), "primary": main.label, "hypotheses": k,
+                 "selection": main.selection,
+                 "methods": {r.label: score_named(named_of(r), gt_named, protocol="both",
+                                                  category="photos") for r in runs}}
+    # the viewer compares the methods that posed every exported camera, on those cameras
+    idx = torch.nonzero(keep)[:, 0]
+    shown = [r for r in runs if bool(r.posed[idx].all())]
+    left_out = [r.label for r in runs if r not in shown]
+    if left_out:
+        warnings.warn(f"the viewer leaves out {left_out}: they did not pose every camera that "
+                      f"{main.label} posed", stacklevel=2)
+    view = [exports.ViewerRun(r.label, r.R_traj[:, idx], r.t_traj[:, idx]) for r in shown]
+
+    bar.set_postfix_str("export")
+    label = _folder_label(folder.folder)
+    notes = [f"{len(names)} of {len(all_names)} photos of {label} posed by {main.label}.",
+             f"K = {k} hypotheses, {steps} {solver} steps; t = 0 is the prior, t = 1 the "
+             f"prediction (camera 0 = {names[0]} = reference)."]
+    if gt_named is not None:
+        if len(gt_named) == len(named):
+            notes.append("Dashed: ground truth after a similarity alignment to the prediction.")
+        for r in runs:
+            pd = score["methods"][r.label].get("posediffusion", {}).get("metrics", {})
+            if pd.get("AUC@30") is not None:
+                notes.append(f"{r.label}: RRA@15 {pd['RRA@15']:.1f}, RTA@15 {pd['RTA@15']:.1f}, "
+                             f"AUC@30 {pd['AUC@30']:.1f}.")
+    facts = _prediction_facts(main, names, k, first, focal_guess)
+    with staged_output(out, owned or ()) as tmp:
+        files = [exports.write_cameras_json(tmp, named, facts)]
+        colmap = exports.write_colmap(tmp, named)
+        files += ([colmap] if colmap else []) + [
+            exports.write_transforms(tmp, named, folder.folder, out),
+            exports.write_viewer_page(tmp, named, view, paths, gt_named, named.uncertainty_deg,
+                                      f"QuacamFM: {label}", notes, thumb_px)]
+        if write_figures:
+            files += exports.write_figures(tmp, named, view, gt_named, label)
+        if score is not None:
+            files.append(exports.write_json(tmp, "score.json", score))
+        files.append("prediction.json")
+        exports.write_json(tmp, "prediction.json", {
+            "photos": str(folder.folder), "num_photos": len(all_names), "names": names,
+            "not_posed": [nm for nm, ok in zip(all_names, keep.tolist()) if not ok],
+            "hypotheses": k, "aggregate": aggregate, "steps": int(steps), "solver": solver,
+            "seed": int(seed), "device": str(device),
+            "focal_guessed": bool(first["focal_guessed"]),
+            "methods": [{"label": r.label, "spec": r.spec, "checkpoint": r.checkpoint,
+                         "selection": r.selection, "time_s": r.time_s, "config": r.config,
+                         "num_posed": int(r.posed.sum())} for r in runs],
+            "time_total_s": time.perf_counter() - t_start, "files": files,
+            "written": sorted([*list_files(tmp), "prediction.json"]),
+        })
+    bar.update(1)
+    bar.close()
+    return PredictResult(out, names, named, runs, score, files, time.perf_counter() - t_start)
+
+
+def _prediction_facts(main: MethodRun, names: list[str], k: int, item: dict,
+                      focal_guess: float) -> dict[str, Any]:
+    """The ``prediction`` entry of cameras.json: how the cameras were made."""
+    learned = main.checkpoint is not None
+    return {
+        "method": main.label, "spec": main.spec, "checkpoint": main.checkpoint,
+        "hypotheses": k,
+        "selection": {"consensus": "consensus of K hypotheses (aligned onto their medoid and "
+                      "averaged)", "medoid": "medoid of K hypotheses",
+                      "single": "single sample"}[main.selection],
+        "world_frame": f"camera {names[0]} = identity; translation scale is the method's "
+                       "(arbitrary, not metric)",
+        "intrinsics": ("not predicted: the model predicts extrinsics only. focal_px and "
+                       "principal_px are the crop intrinsics the model was given ("
+                       + ("from the ground truth" if not item["focal_guessed"] else
+                          f"focal guess {focal_guess} x max(H, W), principal point at the "
+                          "centre") + ") mapped back to the original photo size")
+        if learned else "the intrinsics the photos were read with (see focal_guessed)",
+        "uncertainty_deg": ("per-camera spread: mean geodesic angle of the camera's relative "
+                            "rotations in the other hypotheses around the medoid's (degrees)")
+        if main.spread_deg is not None else "absent (K = 1)",
+    }
+
+
+def format_score(score: dict) -> str:
+    """Text table of a ``score.json`` dict (every method, both protocols)."""
+    parts = [f"ground truth: {score['gt_source']}"]
+    for label, res in score["methods"].items():
+        parts.append(f"== {label} ==")
+        parts.append(format_table(res))
+    return "\n".join(parts)
