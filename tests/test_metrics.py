@@ -183,35 +183,6 @@ def test_nan_and_missing_cameras_are_worst_case():
         M.pairwise_errors(R, t, Rn, tn)
 
 
-def test_umeyama_recovers_known_similarity():
-    rng = np.random.default_rng(6)
-    src = torch.tensor(rng.normal(size=(12, 3)))
-    R_true = torch.tensor(Rotation.from_rotvec([0.4, 2.5, -0.7]).as_matrix())
-    s_true, t_true = 2.5, torch.tensor([1.0, -4.0, 0.5], dtype=torch.float64)
-    dst = s_true * src @ R_true.T + t_true
-    s, R, t = M.umeyama(src, dst)
-    assert s.item() == pytest.approx(s_true)
-    assert torch.allclose(R, R_true, atol=1e-10) and torch.allclose(t, t_true, atol=1e-10)
-    s1, _, _ = M.umeyama(src, dst, with_scale=False)
-    assert s1.item() == 1.0
-
-
-def test_umeyama_reflection_guard():
-    rng = np.random.default_rng(7)
-    src = torch.tensor(rng.normal(size=(20, 3)) * [3.0, 2.0, 0.5])
-    mirror = torch.diag(torch.tensor([1.0, 1.0, -1.0], dtype=torch.float64))
-    dst = src @ mirror  # a reflection: no rotation reproduces it
-    s, R, t = M.umeyama(src, dst, with_scale=False)
-    assert torch.det(R).item() == pytest.approx(1.0)
-    # the unguarded Procrustes solution is the mirror itself (det -1)
-    xs, xd = src - src.mean(0), dst - dst.mean(0)
-    U, _, Vh = torch.linalg.svd(xd.T @ xs)
-    assert torch.det(U @ Vh).item() == pytest.approx(-1.0)
-    # independent reference for the best proper rotation: scipy's Kabsch
-    R_ref, _ = Rotation.align_vectors(xd.numpy(), xs.numpy())
-    assert np.allclose(R.numpy(), R_ref.as_matrix(), atol=1e-8)
-
-
 def test_centre_accuracy_n2_is_trivial_and_displacement_fails():
     R, t = _random_poses(2, 8)
     Rp, tp = _random_poses(2, 9)  # unrelated prediction

@@ -17,10 +17,10 @@ import torch
 
 from quacamfm.baselines.uncertainty import _rel_angle, hypothesis_uncertainty, relative_rotations
 from quacamfm.data.datasets import build_dataset, items_per_category
-from quacamfm.evaluation.metrics import umeyama
 from quacamfm.evaluation.predictors import build_predictor
 from quacamfm.evaluation.protocols import aggregate, evaluate_sample
 from quacamfm.evaluation.runner import sample_seed
+from quacamfm.geometry.alignment import umeyama
 
 from _common import DATA
 

@@ -28,14 +28,15 @@ RelPose++ / RayDiffusion protocol:
 
 * rotation accuracy over all **ordered** pairs ``i != j`` with error ``< 15`` deg;
 * camera-centre accuracy: the predicted centres are aligned to the true centres by a
-  similarity (:func:`umeyama`, reflection guarded), each error is divided by the scene scale
-  (largest distance of a true centre from the true centroid) and is correct if ``< 0.1``.
-  The similarity is fitted on the valid predicted cameras only; invalid or non-finite cameras
-  get an infinite error. With fewer than two valid cameras nothing can be aligned and every
-  camera counts as wrong. With exactly two valid cameras (``N = 2`` in RayDiffusion) a
-  similarity maps two distinct points exactly onto two points, so centre accuracy is trivially
-  100 % (RayDiffusion's convention), unless the two predicted centres coincide (then the
-  alignment collapses onto the true centroid and both errors equal the scene scale).
+  similarity (:func:`~quacamfm.geometry.alignment.umeyama`, reflection guarded), each error is
+  divided by the scene scale (largest distance of a true centre from the true centroid) and is
+  correct if ``< 0.1``. The similarity is fitted on the valid predicted cameras only; invalid
+  or non-finite cameras get an infinite error. With fewer than two valid cameras nothing can be
+  aligned and every camera counts as wrong. With exactly two valid cameras (``N = 2`` in
+  RayDiffusion) a similarity maps two distinct points exactly onto two points, so centre
+  accuracy is trivially 100 % (RayDiffusion's convention), unless the two predicted centres
+  coincide (then the alignment collapses onto the true centroid and both errors equal the scene
+  scale).
 """
 
 from __future__ import annotations
@@ -46,6 +47,8 @@ from typing import Any
 
 import torch
 
+from quacamfm.geometry.alignment import umeyama
+
 __all__ = [
     "PD_THRESHOLDS",
     "pair_indices",
@@ -54,7 +57,6 @@ __all__ = [
     "pairwise_errors",
     "accuracy",
     "auc",
-    "umeyama",
     "camera_centre_errors",
     "summarize",
     "summarize_relpose",
@@ -226,46 +228,6 @@ def auc(rot_err: Any, trans_err: Any, max_threshold: int = 30) -> float:
     return float(torch.cumsum(hist, 0).mean() * 100.0)
 
 
-def umeyama(
-    src: torch.Tensor, dst: torch.Tensor, with_scale: bool = True
-) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """Least-squares similarity ``dst ~ s R src + t`` (Umeyama 1991), ``R`` a proper rotation.
-
-    Args:
-        src, dst: ``(N, D)`` corresponding points.
-        with_scale: fit ``s`` (else ``s = 1``).
-
-    Returns:
-        ``(s () , R (D, D), t (D,))`` float64. The reflection guard flips the sign of the
-        smallest singular direction when ``det(U V^T) < 0`` so ``det R = +1``. If ``src`` has
-        zero spread, ``s = 0`` (with scale), ``R = I`` and every point maps to ``mean(dst)``.
-    """
-    src = torch.as_tensor(src).to("cpu", _DT)
-    dst = torch.as_tensor(dst).to("cpu", _DT)
-    if src.ndim != 2 or src.shape != dst.shape or src.shape[0] < 1:
-        raise ValueError(f"umeyama needs src, dst of the same shape (N, D), got "
-                         f"{tuple(src.shape)} and {tuple(dst.shape)}")
-    if not (torch.isfinite(src).all() and torch.isfinite(dst).all()):
-        raise ValueError("umeyama: src or dst contains NaN or infinite values")
-    n, d = src.shape
-    mu_s, mu_d = src.mean(0), dst.mean(0)
-    xs, xd = src - mu_s, dst - mu_d
-    var_s = (xs**2).sum() / n
-    if var_s <= 1e-300:
-        s = torch.tensor(0.0 if with_scale else 1.0, dtype=_DT)
-        R = torch.eye(d, dtype=_DT)
-        return s, R, mu_d - s * mu_s
-    cov = xd.T @ xs / n  # (D, D): sum dst_c src_c^T / n
-    U, S, Vh = torch.linalg.svd(cov)
-    sign = torch.ones(d, dtype=_DT)
-    if torch.det(U) * torch.det(Vh) < 0:
-        sign[-1] = -1.0
-    R = U @ torch.diag(sign) @ Vh
-    s = (S * sign).sum() / var_s if with_scale else torch.tensor(1.0, dtype=_DT)
-    t = mu_d - s * (R @ mu_s)
-    return s, R, t
-
-
 def _centres(R: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
     return -(R.transpose(-1, -2) @ t[..., None])[..., 0]
 
@@ -280,9 +242,10 @@ def camera_centre_errors(
     """RelPose++ camera-centre errors ``(N,)`` in units of the scene scale (correct if < 0.1).
 
     Centres ``C = -R^T t`` of the valid, finite predictions are aligned to the true centres by
-    :func:`umeyama`; the scene scale is the largest distance of a true centre from the true
-    centroid (all ``N`` cameras). Invalid cameras get ``inf``; with fewer than two valid cameras
-    every error is ``inf``. Raises ``ValueError`` if all true centres coincide (scale 0).
+    :func:`~quacamfm.geometry.alignment.umeyama`; the scene scale is the largest distance of a true
+    centre from the true centroid (all ``N`` cameras). Invalid cameras get ``inf``; with fewer than
+    two valid cameras every error is ``inf``. Raises ``ValueError`` if all true centres coincide
+    (scale 0).
     """
     R_pred, t_pred, R_gt, t_gt, valid = _check_inputs(R_pred, t_pred, R_gt, t_gt, valid)
     c_gt = _centres(R_gt, t_gt)

@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from quacamfm.geometry.alignment import umeyama
 from quacamfm.geometry.cameras import camera_centres
 from quacamfm.utils import atomic_write_text
 
@@ -85,12 +86,10 @@ def align_to_prediction(
     """Express ground-truth cameras in the prediction's world frame.
 
     A similarity ``x_pred = s Q x_gt + b`` is fitted from the true to the predicted camera
-    centres (Umeyama with reflection guard, :func:`quacamfm.evaluation.metrics.umeyama`); each
+    centres (Umeyama with reflection guard, :func:`quacamfm.geometry.alignment.umeyama`); each
     true camera becomes ``R' = R_gt Q^T`` with centre ``s Q C_gt + b`` (``t' = -R' C'``).
     Inputs ``(N, 3, 3)``, ``(N, 3)``; returns ``(R' (N,3,3), t' (N,3), s)``, float64.
     """
-    from quacamfm.evaluation.metrics import umeyama
-
     R_gt, t_gt, R_pred, t_pred = (_f64(v) for v in (R_gt, t_gt, R_pred, t_pred))
     c_gt, c_pred = camera_centres(R_gt, t_gt), camera_centres(R_pred, t_pred)
     s, Q, b = umeyama(c_gt, c_pred)
