@@ -23,7 +23,6 @@ from quacamfm.data.transforms import (
     crop_intrinsics,
     crop_resize,
     pil_to_tensor,
-    read_image_hw,
 )
 
 H, W = 12, 16  # tiny images
@@ -385,27 +384,6 @@ def test_crop_resize_agrees_with_intrinsics():
     cy = (t * (ys + 0.5)).sum() / t.sum()
     _, p = crop_intrinsics([1.0, 1.0], [22.0, 14.0], box, 15)  # map the point like a pp
     assert abs(cx - p[0].item()) < 0.2 and abs(cy - p[1].item()) < 0.2
-
-
-def test_read_image_hw(tmp_path):
-    Image.fromarray(np.zeros((5, 7, 3), dtype=np.uint8)).save(tmp_path / "a.png")
-    assert read_image_hw(tmp_path / "a.png") == (5, 7)
-    # EXIF orientations that rotate by 90 degrees swap H and W, as load_rgb does
-    from quacamfm.data.transforms import load_rgb
-
-    for orientation, want in ((1, (5, 7)), (3, (5, 7)), (6, (7, 5)), (8, (7, 5))):
-        im = Image.fromarray(np.zeros((5, 7, 3), dtype=np.uint8))
-        exif = im.getexif()
-        exif[0x0112] = orientation
-        im.save(tmp_path / f"o{orientation}.jpg", exif=exif)
-        assert read_image_hw(tmp_path / f"o{orientation}.jpg") == want
-        img, original_hw = load_rgb(tmp_path / f"o{orientation}.jpg")
-        assert original_hw == want == (img.height, img.width)
-    (tmp_path / "junk.png").write_bytes(b"not an image")
-    with pytest.raises(ValueError, match="junk.png"):
-        read_image_hw(tmp_path / "junk.png")
-    with pytest.raises(FileNotFoundError, match="gone.png"):
-        read_image_hw(tmp_path / "gone.png")
 
 
 def test_bbox_from_mask():

@@ -41,6 +41,7 @@ from torch.utils.data import Dataset
 from quacamfm.geometry.cameras import Cameras
 from quacamfm.geometry.canonical import ScaleRule, canonicalize
 from quacamfm.io.co3d import read_jgz
+from quacamfm.io.images import load_mask, load_rgb, read_image_hw
 
 from .categories import resolve_categories
 from .sampling import item_rng, protocol_test_tuples
@@ -51,10 +52,7 @@ from .transforms import (
     crop_intrinsics,
     crop_resize,
     jitter_box,
-    load_mask,
-    load_rgb,
     pil_to_tensor,
-    read_image_hw,
     sample_color_jitter,
     square_box_around,
 )

@@ -41,15 +41,14 @@ from torch.utils.data import Dataset
 
 from quacamfm.geometry.cameras import Cameras
 from quacamfm.geometry.canonical import ScaleRule
+from quacamfm.io.images import load_rgb, read_image_hw
 
 from .co3d import build_pose_item
 from .transforms import (
     center_square_box,
     crop_intrinsics,
     crop_resize,
-    load_rgb,
     pil_to_tensor,
-    read_image_hw,
 )
 
 __all__ = ["PhotoFolder", "PHOTO_EXTS"]

@@ -32,6 +32,7 @@ import torch
 from torch.utils.data import Dataset
 
 from quacamfm.geometry.canonical import ScaleRule
+from quacamfm.io.images import load_rgb, read_image_hw
 from quacamfm.io.re10k import parse_re10k_file
 
 from .co3d import build_pose_item
@@ -39,9 +40,7 @@ from .transforms import (
     center_square_box,
     crop_intrinsics,
     crop_resize,
-    load_rgb,
     pil_to_tensor,
-    read_image_hw,
 )
 
 __all__ = ["Re10kDataset", "read_re10k_txt"]

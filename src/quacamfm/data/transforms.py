@@ -1,4 +1,6 @@
-"""Square crops, exact crop intrinsics, image loading and training augmentation.
+"""Square crops, exact crop intrinsics, image tensors and training augmentation.
+
+Image files are read by :mod:`quacamfm.io.images` (EXIF orientation applied).
 
 Pixel convention: continuous image coordinates with the top-left *corner* of the image at
 (0, 0) and pixel ``(i, j)`` covering ``[j, j+1) x [i, i+1)``; the OpenCV projection
@@ -11,13 +13,11 @@ outside with black.
 
 from __future__ import annotations
 
-import warnings
 from collections.abc import Sequence
-from pathlib import Path
 
 import numpy as np
 import torch
-from PIL import Image, ImageOps, UnidentifiedImageError
+from PIL import Image
 
 __all__ = [
     "crop_intrinsics",
@@ -27,9 +27,6 @@ __all__ = [
     "jitter_box",
     "crop_resize",
     "pil_to_tensor",
-    "load_rgb",
-    "read_image_hw",
-    "load_mask",
     "ColorJitterParams",
     "sample_color_jitter",
     "apply_color_jitter",
@@ -133,97 +130,6 @@ def pil_to_tensor(img: Image.Image) -> torch.Tensor:
     """RGB 8-bit PIL image -> float32 ``(3, H, W)`` in [0, 1]."""
     arr = np.asarray(img.convert("RGB"), dtype=np.uint8)
     return torch.from_numpy(arr.copy()).permute(2, 0, 1).float().div_(255.0)
-
-
-_EXIF_SWAP = (5, 6, 7, 8)
-
-
-def _to_rgb8(img: Image.Image) -> Image.Image:
-    """Convert any PIL mode (1, L, P, LA, RGBA, I, I;16, F, CMYK, ...) to 8-bit RGB."""
-    if img.mode == "RGB":
-        return img
-    if img.mode in ("I", "F") or img.mode.startswith("I;16"):
-        arr = np.asarray(img).astype(np.float64)
-        # 16-bit PNGs load as I;16 (or I): map 0..65535 to 0..255.
-        if img.mode.startswith("I;16") or arr.max(initial=0) > 255:
-            arr = arr / 257.0
-        arr = np.clip(np.round(arr), 0, 255).astype(np.uint8)
-        return Image.fromarray(arr, mode="L").convert("RGB")
-    if img.mode == "P":
-        img = img.convert("RGBA")
-    return img.convert("RGB")  # alpha dropped (colour channels kept)
-
-
-def load_rgb(
-    path: str | Path, max_side: int | None = None
-) -> tuple[Image.Image, tuple[int, int]]:
-    """Open an image as 8-bit RGB, EXIF orientation applied, optionally downscaled.
-
-    Large JPEGs are decoded at reduced size with ``Image.draft`` and then ``thumbnail`` so
-    the longer side is at most ``max_side``: memory stays bounded.
-
-    Returns:
-        ``(image, original_hw)``: the (possibly downscaled) RGB image and the full-resolution
-        (H, W) *after* EXIF orientation.
-
-    Raises:
-        FileNotFoundError: ``path`` does not exist.
-        ValueError: the file is not a readable image (corrupt / truncated), naming ``path``.
-    """
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"image not found: {path}")
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("error", Image.DecompressionBombWarning)
-            img = Image.open(path)
-        w0, h0 = img.size
-        orientation = img.getexif().get(0x0112, 1)
-        if max_side is not None and img.format == "JPEG" and max(w0, h0) > max_side:
-            img.draft("RGB", (max_side, max_side))
-        img.load()
-        img = ImageOps.exif_transpose(img)
-        img = _to_rgb8(img)
-        if max_side is not None and max(img.size) > max_side:
-            img.thumbnail((max_side, max_side), Image.Resampling.LANCZOS)
-    except (UnidentifiedImageError, OSError, SyntaxError, Image.DecompressionBombWarning) as e:
-        raise ValueError(f"cannot read image {path}: {e}") from e
-    original_hw = (w0, h0) if orientation in _EXIF_SWAP else (h0, w0)
-    return img, original_hw
-
-
-def read_image_hw(path: str | Path) -> tuple[int, int]:
-    """``(H, W)`` of an image from its header (no decode), *after* EXIF orientation: the size
-    of the image :func:`load_rgb` returns (its ``original_hw``), which is the image every
-    loader gives the model, so intrinsics converted with it match the pixels the model sees
-    (a phone photo stored landscape with orientation 6 is reported portrait).
-
-    Raises:
-        FileNotFoundError: ``path`` does not exist.
-        ValueError: the file is not a readable image, naming ``path``.
-    """
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"image not found: {path}")
-    try:
-        with Image.open(path) as im:
-            orientation = im.getexif().get(0x0112, 1)
-            return (im.width, im.height) if orientation in _EXIF_SWAP else (im.height, im.width)
-    except (UnidentifiedImageError, OSError, SyntaxError) as e:
-        raise ValueError(f"cannot read image {path}: {e}") from e
-
-
-def load_mask(path: str | Path) -> np.ndarray:
-    """Read a mask image as float ``(H, W)`` in [0, 1]; errors name ``path``."""
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"mask not found: {path}")
-    try:
-        with Image.open(path) as m:
-            arr = np.asarray(m.convert("L"), dtype=np.float32) / 255.0
-    except (UnidentifiedImageError, OSError) as e:
-        raise ValueError(f"cannot read mask {path}: {e}") from e
-    return arr
 
 
 class ColorJitterParams(tuple):

@@ -22,6 +22,7 @@ from quacamfm.geometry.cameras import Cameras
 from quacamfm.utils import atomic_write_json
 
 from ._text import require_file
+from .images import read_image_hw
 from .named import NamedCameras, validate_named, validated
 
 __all__ = ["read_transforms_json", "write_transforms_json", "is_transforms_json",
@@ -64,8 +65,6 @@ def _image_size(root: Path, file_path: str) -> tuple[float, float] | None:
     found = _resolve_image(root, file_path)
     if found is None:
         return None
-    from quacamfm.data.transforms import read_image_hw
-
     h, w = read_image_hw(found)
     return float(h), float(w)
 

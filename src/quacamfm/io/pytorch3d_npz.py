@@ -23,6 +23,7 @@ from quacamfm.geometry.cameras import Cameras
 from quacamfm.utils import atomic_path
 
 from ._text import require_file
+from .images import read_image_hw
 from .named import NamedCameras, validate_named, validated
 
 __all__ = ["read_pytorch3d_npz", "write_pytorch3d_npz", "ASSUMED_SIZE"]
@@ -83,8 +84,6 @@ def read_pytorch3d_npz(path: str | Path, image_hw: tuple[float, float] | None = 
     elif stored_hw is not None:
         hw = np.broadcast_to(stored_hw.reshape(-1, 2), (n, 2))
     elif images and len(images) == n and names == [p.name for p in images]:
-        from quacamfm.data.transforms import read_image_hw
-
         hw = np.asarray([read_image_hw(p) for p in images], dtype=np.float64)
     else:
         warnings.warn(f"{path}: image size unknown (no image_hw, no images/); assuming square "

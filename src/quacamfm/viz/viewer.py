@@ -30,6 +30,7 @@ import torch
 
 from quacamfm.geometry.alignment import umeyama
 from quacamfm.geometry.cameras import camera_centres
+from quacamfm.io.images import load_rgb
 from quacamfm.utils import atomic_write_text
 
 __all__ = [
@@ -58,8 +59,6 @@ def thumbnail_data_uri(image: Any, max_side: int = 96, quality: int = 80) -> str
     from PIL import Image
 
     if isinstance(image, (str, Path)):
-        from quacamfm.data.transforms import load_rgb
-
         img, _ = load_rgb(image, max(int(max_side) * 4, 256))
     elif isinstance(image, torch.Tensor):
         arr = (image.detach().float().clamp(0, 1).permute(1, 2, 0).cpu().numpy() * 255 + 0.5)
