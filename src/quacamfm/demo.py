@@ -20,6 +20,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from quacamfm.flow.solvers import DEFAULT_SOLVER
+
 __all__ = ["DEMO_CATEGORIES", "write_demo_sequences", "run_demo"]
 
 #: categories of the demo sequences (seen and unseen shapes)
@@ -84,7 +86,7 @@ def run_demo(
     seed: int = 0,
     hypotheses: int = 1,
     steps: int = 30,
-    solver: str = "euler",
+    solver: str = DEFAULT_SOLVER,
     device: str = "cpu",
     methods: list[str] | None = None,
     progress: bool = True,

@@ -1,4 +1,4 @@
-"""Small shared helpers: atomic file writes and seeding."""
+"""Small shared helpers: atomic file writes and reading JSON files with errors that name them."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-__all__ = ["atomic_path", "atomic_write_text", "atomic_write_json", "atomic_dir"]
+__all__ = ["atomic_path", "atomic_write_text", "atomic_write_json", "atomic_dir", "read_json"]
 
 
 @contextlib.contextmanager
@@ -66,3 +66,20 @@ def atomic_dir(path: str | os.PathLike) -> Iterator[Path]:
     finally:
         if tmp.exists():
             shutil.rmtree(tmp)
+
+
+def read_json(path: str | os.PathLike, what: str = "JSON file") -> Any:
+    """Decode the JSON file ``path`` (UTF-8).
+
+    Raises:
+        FileNotFoundError: ``"<what> not found: <path>"``.
+        ValueError: ``"cannot parse <what> <path>: not valid JSON (...)"`` (also for a file that
+            is not UTF-8 text).
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{what} not found: {path}")
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise ValueError(f"cannot parse {what} {path}: not valid JSON ({exc})") from None

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from quacamfm.flow.solvers import DEFAULT_SOLVER, SOLVERS
+
 __all__ = ["add_parser", "run"]
 
 
@@ -22,7 +24,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--frames", default="5,10,20", help="frame counts (default 5,10,20)")
     p.add_argument("--hypotheses", type=int, default=1, metavar="K", help="samples (default 1)")
     p.add_argument("--steps", type=int, default=30, help="integration steps (default 30)")
-    p.add_argument("--solver", default="euler", choices=["euler", "heun", "midpoint"])
+    p.add_argument("--solver", default=DEFAULT_SOLVER, choices=SOLVERS)
     p.add_argument("--repeats", type=int, default=5, help="timed runs per setting (default 5)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--device", default="cpu", help="torch device (default cpu)")

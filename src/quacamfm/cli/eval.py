@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import argparse
 
+from quacamfm.flow.solvers import DEFAULT_SOLVER, SOLVERS
+
 __all__ = ["add_parser", "run"]
 
 
@@ -39,7 +41,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="samples per item; with K > 1 the oracle best-of-K is also reported")
     p.add_argument("--seed", type=int, default=0, help="protocol and sampling seed (default 0)")
     p.add_argument("--steps", type=int, default=30, help="integration steps (default 30)")
-    p.add_argument("--solver", default="euler", choices=["euler", "heun", "midpoint"],
+    p.add_argument("--solver", default=DEFAULT_SOLVER, choices=SOLVERS,
                    help="ODE solver (default euler)")
     p.add_argument("--protocol", action="append", choices=["posediffusion", "relpose"],
                    help="protocol(s) to report (default both)")

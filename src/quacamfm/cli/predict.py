@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import argparse
 
+from quacamfm.flow.solvers import DEFAULT_SOLVER, SOLVERS
+
 __all__ = ["add_parser", "run", "add_common_options"]
 
 
@@ -24,7 +26,7 @@ def add_common_options(p: argparse.ArgumentParser) -> None:
                    help="with K > 1: export the consensus (the K aligned onto their medoid and "
                    "averaged; default) or the medoid hypothesis")
     p.add_argument("--steps", type=int, default=30, help="flow integration steps (default 30)")
-    p.add_argument("--solver", choices=["euler", "heun", "midpoint"], default="euler",
+    p.add_argument("--solver", choices=SOLVERS, default=DEFAULT_SOLVER,
                    help="ODE solver (default euler, the paper's)")
     p.add_argument("--seed", type=int, default=0, help="seed of the prior draw (default 0)")
     p.add_argument("--device", default="cpu", help="cpu or cuda[:i] (default cpu)")

@@ -26,7 +26,6 @@ frames of sequence i with a generator seeded by ``(seed, epoch, i)`` (call :meth
 
 from __future__ import annotations
 
-import json
 import logging
 import re
 from collections.abc import Iterator, Sequence
@@ -42,6 +41,7 @@ from quacamfm.geometry.cameras import Cameras
 from quacamfm.geometry.canonical import ScaleRule, canonicalize
 from quacamfm.io.co3d import read_jgz
 from quacamfm.io.images import load_mask, load_rgb, read_image_hw
+from quacamfm.utils import read_json
 
 from .categories import resolve_categories
 from .sampling import item_rng, protocol_test_tuples
@@ -314,12 +314,7 @@ class Co3dDataset(Dataset):
     def _read_official(self, cat: str) -> dict[str, list[dict[str, Any]]]:
         cdir = self.root / cat
         set_path = cdir / "set_lists" / f"set_lists_{self.subset}.json"
-        if not set_path.is_file():
-            raise FileNotFoundError(f"set list not found: {set_path}")
-        try:
-            set_lists = json.loads(set_path.read_text())
-        except json.JSONDecodeError as e:
-            raise ValueError(f"cannot parse set list {set_path}: {e}") from e
+        set_lists = read_json(set_path, "set list")
         if self.split not in set_lists:
             raise ValueError(f"set list {set_path} has no '{self.split}' split: {list(set_lists)}")
         members = {(str(e[0]), int(e[1])) for e in set_lists[self.split]}

@@ -26,7 +26,6 @@ categories (its seen list is always the generator's seen categories it rendered)
 from __future__ import annotations
 
 import inspect
-import json
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -36,6 +35,7 @@ import numpy as np
 import torch
 
 from quacamfm.geometry.canonical import canonicalize
+from quacamfm.utils import read_json
 
 from .co3d import Co3dDataset
 from .photos import PhotoFolder
@@ -103,10 +103,7 @@ def parse_dataset_spec(spec: str) -> DatasetSpec:
 
 
 def _meta_categories(meta_path: Path, which: str) -> list[str]:
-    try:
-        meta = json.loads(meta_path.read_text())
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"cannot parse {meta_path}: {exc}") from exc
+    meta = read_json(meta_path, "synthetic dataset metadata")
 
     def get(key: str) -> list[str]:
         for k in (key, f"{key}_categories"):

@@ -29,6 +29,7 @@ from typing import Any
 
 import torch
 
+from quacamfm.flow.solvers import DEFAULT_SOLVER
 from quacamfm.utils import atomic_write_json, atomic_write_text
 
 from .predictors import Predictor, _sync, build_predictor
@@ -120,7 +121,7 @@ def run_bench(
     frames: str | Sequence[int] = (5, 10, 20),
     num_hypotheses: int = 1,
     steps: int = 30,
-    solver: str = "euler",
+    solver: str = DEFAULT_SOLVER,
     repeats: int = 5,
     device: str = "cpu",
     seed: int = 0,

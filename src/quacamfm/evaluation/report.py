@@ -10,12 +10,11 @@ from __future__ import annotations
 
 import csv
 import io
-import json
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from quacamfm.utils import atomic_write_json, atomic_write_text
+from quacamfm.utils import atomic_write_json, atomic_write_text, read_json
 
 __all__ = [
     "METRIC_COLUMNS",
@@ -158,12 +157,7 @@ def load_results(path: str | Path) -> dict[str, Any]:
     p = Path(path)
     if p.is_dir():
         p = p / "metrics.json"
-    if not p.is_file():
-        raise FileNotFoundError(f"evaluation results not found: {p}")
-    try:
-        res = json.loads(p.read_text())
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"cannot parse {p}: {exc}") from exc
+    res = read_json(p, "evaluation results")
     if not isinstance(res, dict) or "results" not in res:
         raise ValueError(f"{p} is not a quacamfm eval metrics.json (no 'results')")
     return res

@@ -30,6 +30,7 @@ import numpy as np
 import torch
 
 from quacamfm.data.datasets import DatasetSpec, build_dataset, items_per_category
+from quacamfm.flow.solvers import DEFAULT_SOLVER
 
 from . import metrics
 from .predictors import Prediction, Predictor, build_predictor
@@ -171,7 +172,7 @@ def run_eval(
     num_hypotheses: int = 1,
     seed: int = 0,
     steps: int = 30,
-    solver: str = "euler",
+    solver: str = DEFAULT_SOLVER,
     protocols: Sequence[str] = ("posediffusion", "relpose"),
     out_dir: str | Path | None = None,
     device: str = "cpu",

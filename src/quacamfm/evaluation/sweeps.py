@@ -14,13 +14,14 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from quacamfm.flow.solvers import SOLVERS
+
 from .predictors import Predictor, build_predictor
 
 __all__ = ["SWEEP_KEYS", "parse_sweep", "expand_sweep", "run_sweep"]
 
 #: sweepable settings
 SWEEP_KEYS = ("steps", "solver", "backbone")
-_SOLVERS = ("euler", "heun", "midpoint")
 
 
 def parse_sweep(text: str) -> tuple[str, list[Any]]:
@@ -42,9 +43,9 @@ def parse_sweep(text: str) -> tuple[str, list[Any]]:
             raise ValueError(f"sweep steps values must be >= 1, got {vals!r}")
         return key, ints
     if key == "solver":
-        bad = [v for v in values if v.lower() not in _SOLVERS]
+        bad = [v for v in values if v.lower() not in SOLVERS]
         if bad:
-            raise ValueError(f"unknown solver(s) {bad} in sweep; expected {list(_SOLVERS)}")
+            raise ValueError(f"unknown solver(s) {bad} in sweep; expected {list(SOLVERS)}")
         return key, [v.lower() for v in values]
     for v in values:
         if not Path(v).exists():

@@ -23,7 +23,14 @@ import torch
 
 from ..geometry.quaternion import quat_exp, quat_mul
 
-__all__ = ["SolverMethod", "SolverResult", "integrate", "rotation_step"]
+__all__ = [
+    "DEFAULT_SOLVER",
+    "SOLVERS",
+    "SolverMethod",
+    "SolverResult",
+    "integrate",
+    "rotation_step",
+]
 
 VelocityFn = Callable[[torch.Tensor, torch.Tensor, float], tuple[torch.Tensor, torch.Tensor]]
 
@@ -32,6 +39,12 @@ class SolverMethod(str, Enum):
     EULER = "euler"
     HEUN = "heun"
     MIDPOINT = "midpoint"
+
+
+#: solver names (the values of :class:`SolverMethod`), as CLI options and sweeps accept them
+SOLVERS: tuple[str, ...] = tuple(m.value for m in SolverMethod)
+#: the paper's solver
+DEFAULT_SOLVER: str = SolverMethod.EULER.value
 
 
 @dataclass

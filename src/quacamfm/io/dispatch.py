@@ -8,8 +8,9 @@ Formats (``fmt`` names): ``colmap`` (text model folder, or its parent with ``spa
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
+
+from quacamfm.utils import read_json
 
 from .co3d import read_co3d_sequence
 from .colmap import find_colmap_model, read_colmap_model, write_colmap_model
@@ -45,10 +46,7 @@ def detect_format(path: str | Path) -> str:
     if path.suffix == ".npz":
         return "npz"
     if path.suffix == ".json":
-        try:
-            obj = json.loads(path.read_text(encoding="utf-8"))
-        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-            raise ValueError(f"{path}: not valid JSON: {exc}") from None
+        obj = read_json(path, "camera file")
         if is_quacamfm_json(obj):
             return "json"
         if is_transforms_json(obj):

@@ -10,7 +10,6 @@ on disk if there is one, else ``r_0``).
 
 from __future__ import annotations
 
-import json
 import math
 import warnings
 from pathlib import Path, PurePosixPath
@@ -19,9 +18,8 @@ import roma
 import torch
 
 from quacamfm.geometry.cameras import Cameras
-from quacamfm.utils import atomic_write_json
+from quacamfm.utils import atomic_write_json, read_json
 
-from ._text import require_file
 from .images import read_image_hw
 from .named import NamedCameras, validate_named, validated
 
@@ -74,11 +72,7 @@ def read_transforms_json(path: str | Path) -> NamedCameras:
     path = Path(path)
     if path.is_dir():
         path = path / "transforms.json"
-    path = require_file(path)
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"{path}: not valid JSON: {exc}") from None
+    data = read_json(path, "camera file")
     if not is_transforms_json(data):
         raise ValueError(f"{path}: not a transforms.json (no 'frames' list)")
     if not data["frames"]:

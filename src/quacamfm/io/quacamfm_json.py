@@ -13,16 +13,14 @@ Layout::
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 
 import torch
 
 from quacamfm.geometry.quaternion import quat_to_rotmat, rotmat_geodesic, rotmat_to_quat
-from quacamfm.utils import atomic_write_json
+from quacamfm.utils import atomic_write_json, read_json
 
-from ._text import require_file
 from .named import NamedCameras, cameras_from_arrays, validate_named, validated
 
 __all__ = ["read_quacamfm_json", "write_quacamfm_json", "is_quacamfm_json", "FORMAT_NAME",
@@ -63,11 +61,8 @@ def _vec(cam: dict, key: str, shape: tuple, where: str) -> torch.Tensor:
 
 def read_quacamfm_json(path: str | Path) -> NamedCameras:
     """Read a ``quacamfm-cameras`` v1 JSON file."""
-    path = require_file(path)
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"{path}: not valid JSON: {exc}") from None
+    path = Path(path)
+    data = read_json(path, "camera file")
     if not is_quacamfm_json(data):
         raise ValueError(f"{path}: not a {FORMAT_NAME} file (no \"format\": \"{FORMAT_NAME}\")")
     if data.get("version") != FORMAT_VERSION:

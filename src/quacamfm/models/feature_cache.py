@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from quacamfm.utils import atomic_dir
+from quacamfm.utils import atomic_dir, read_json
 
 __all__ = ["CACHE_VERSION", "CachedFeatureDataset", "FeatureCache", "build_feature_cache"]
 
@@ -72,11 +72,8 @@ class FeatureCache:
         for part in (_FEATURES, _INDEX, _META):
             if not (path / part).is_file():
                 raise FileNotFoundError(f"feature cache {path} incomplete: {path / part} missing")
-        try:
-            meta = json.loads((path / _META).read_text())
-            index = json.loads((path / _INDEX).read_text())
-        except json.JSONDecodeError as exc:
-            raise ValueError(f"feature cache {path}: unreadable JSON ({exc})") from exc
+        meta = read_json(path / _META, "feature cache metadata")
+        index = read_json(path / _INDEX, "feature cache index")
         if meta.get("version") != CACHE_VERSION:
             raise ValueError(
                 f"feature cache {path} has format version {meta.get('version')!r}, "

@@ -42,6 +42,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from ..flow import PosePrior, TranslationLerpPath, build_rotation_path, integrate
+from ..flow.solvers import DEFAULT_SOLVER
 from ..geometry.quaternion import (
     check_rotmat,
     quat_exp,
@@ -309,7 +310,7 @@ class PoseFlowModel(nn.Module):
         num_hypotheses: int,
         generator: torch.Generator,
         steps: int = 30,
-        solver: str = "euler",
+        solver: str = DEFAULT_SOLVER,
         record: bool = False,
     ) -> SampleOutput:
         """Draw ``K = num_hypotheses`` pose sets per sample from features ``(B, N, D_feat)``.
@@ -366,7 +367,7 @@ class PoseFlowModel(nn.Module):
         num_hypotheses: int,
         generator: torch.Generator,
         steps: int = 30,
-        solver: str = "euler",
+        solver: str = DEFAULT_SOLVER,
         record: bool = False,
     ) -> SampleOutput:
         """``sample(encode(images), ...)`` for ``images (B, N, 3, S, S)`` in [0, 1]."""

@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from quacamfm.models.config import ModelConfig
-from quacamfm.utils import atomic_write_json
+from quacamfm.utils import atomic_write_json, read_json
 
 __all__ = [
     "DataConfig",
@@ -239,12 +239,7 @@ def save_config(cfg: TrainConfig, path: str | os.PathLike) -> None:
 def load_config(path: str | os.PathLike) -> TrainConfig:
     """Read a ``config.json``; errors name the file."""
     path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"config file not found: {path}")
-    try:
-        d = json.loads(path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as e:
-        raise ValueError(f"cannot parse config {path}: {e}") from e
+    d = read_json(path, "config file")
     try:
         return TrainConfig.from_dict(d)
     except (ValueError, TypeError) as e:
