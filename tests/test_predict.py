@@ -12,11 +12,11 @@ import numpy as np
 import pytest
 import torch
 from PIL import Image
+from quacamfm.demo import write_demo_sequences
+from quacamfm.predict import crop_to_original_intrinsics, default_checkpoint, predict_folder
 
 from quacamfm.cli.main import main
-from quacamfm.demo import write_demo_sequences
 from quacamfm.io import read_cameras
-from quacamfm.predict import crop_to_original_intrinsics, default_checkpoint, predict_folder
 
 torch.set_num_threads(1)
 
@@ -25,6 +25,7 @@ def make_tiny_checkpoint(run_dir: Path, rotation_path: str = "slerp",
                          method: str = "quacamfm") -> Path:
     """Untrained tiny model written by the training checkpoint writer."""
     from quacamfm.predict import _register_baseline_models
+
     from quacamfm.training.checkpoint import build_model_from_config, capture_rng, save_checkpoint
     from quacamfm.training.presets import get_preset
 

@@ -19,8 +19,10 @@ from quacamfm.inference.uncertainty import _rel_angle, hypothesis_uncertainty, r
 from quacamfm.data.datasets import build_dataset, items_per_category
 from quacamfm.evaluation.metrics import umeyama
 from quacamfm.methods import build_predictor
+
 from quacamfm.evaluation.protocols import aggregate, evaluate_sample
 from quacamfm.evaluation.runner import sample_seed
+from quacamfm.geometry.alignment import umeyama
 
 from _common import DATA
 

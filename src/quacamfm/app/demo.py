@@ -26,6 +26,7 @@ from PIL import Image
 
 from quacamfm.data.synthetic import get_preset, make_sequence, render_view
 from quacamfm.data.synthetic.shapes import ALL_CATEGORIES
+from quacamfm.flow.solvers import DEFAULT_SOLVER
 from quacamfm.io import NamedCameras, write_cameras
 from quacamfm.outputs import check_output_dir, list_files, staged_output
 from quacamfm.utils import atomic_write_json, read_json
@@ -90,7 +91,7 @@ def run_demo(
     seed: int = 0,
     hypotheses: int = 1,
     steps: int = 30,
-    solver: str = "euler",
+    solver: str = DEFAULT_SOLVER,
     device: str = "cpu",
     methods: list[str] | None = None,
     progress: bool = True,

@@ -35,7 +35,7 @@ from tqdm.auto import tqdm
 
 from quacamfm.data.photos import PhotoFolder
 from quacamfm.evaluation.score import format_table, score_named
-from quacamfm.flow import SolverMethod
+from quacamfm.flow.solvers import DEFAULT_SOLVER, SOLVERS
 from quacamfm.geometry.cameras import Cameras, crop_to_original_intrinsics
 from quacamfm.geometry.canonical import to_reference_frame
 from quacamfm.inference.predictor import Prediction, Predictor
@@ -59,7 +59,7 @@ __all__ = [
     "method_specs",
 ]
 
-SOLVERS = tuple(m.value for m in SolverMethod)
+
 #: how the exported cameras are chosen from K > 1 hypotheses (a wrapper of the catalog)
 AGGREGATES = ("consensus", "medoid")
 _EXPORT_MARKERS = ("cameras.json", "prediction.json")
@@ -211,7 +211,7 @@ def predict_folder(
     methods: list[str] | None = None,
     hypotheses: int = 1,
     steps: int = 30,
-    solver: str = "euler",
+    solver: str = DEFAULT_SOLVER,
     seed: int = 0,
     device: str = "cpu",
     progress: bool = True,

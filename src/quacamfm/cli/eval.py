@@ -15,6 +15,7 @@ import argparse
 import json
 from pathlib import Path
 
+from quacamfm.flow.solvers import DEFAULT_SOLVER, SOLVERS
 from quacamfm.outputs import check_output_dir
 
 __all__ = ["add_parser", "run"]
@@ -66,7 +67,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="samples per item; with K > 1 the oracle best-of-K is also reported")
     p.add_argument("--seed", type=int, default=0, help="protocol and sampling seed (default 0)")
     p.add_argument("--steps", type=int, default=30, help="integration steps (default 30)")
-    p.add_argument("--solver", default="euler", choices=["euler", "heun", "midpoint"],
+    p.add_argument("--solver", default=DEFAULT_SOLVER, choices=SOLVERS,
                    help="ODE solver (default euler)")
     p.add_argument("--protocol", action="append", choices=["posediffusion", "relpose"],
                    help="protocol(s) to report (default both)")

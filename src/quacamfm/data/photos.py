@@ -53,6 +53,7 @@ from torch.utils.data import Dataset
 
 from quacamfm.geometry.cameras import Cameras
 from quacamfm.geometry.canonical import ScaleRule
+from quacamfm.io.images import load_rgb, read_image_hw
 from quacamfm.io.named import NamedCameras
 from quacamfm.io.pytorch3d_npz import load_npz_arrays
 
@@ -61,9 +62,7 @@ from .transforms import (
     center_square_box,
     crop_intrinsics,
     crop_resize,
-    load_rgb,
     pil_to_tensor,
-    read_image_hw,
 )
 
 __all__ = ["PhotoFolder", "PHOTO_EXTS", "MIN_PHOTO_SIDE"]

@@ -25,7 +25,14 @@ import torch
 
 from .manifolds import SPHERE, RotationManifold, get_manifold
 
-__all__ = ["SolverMethod", "SolverResult", "integrate", "rotation_step"]
+__all__ = [
+    "DEFAULT_SOLVER",
+    "SOLVERS",
+    "SolverMethod",
+    "SolverResult",
+    "integrate",
+    "rotation_step",
+]
 
 VelocityFn = Callable[[torch.Tensor, torch.Tensor, float], tuple[torch.Tensor, torch.Tensor]]
 
@@ -34,6 +41,12 @@ class SolverMethod(str, Enum):
     EULER = "euler"
     HEUN = "heun"
     MIDPOINT = "midpoint"
+
+
+#: solver names (the values of :class:`SolverMethod`), as CLI options and sweeps accept them
+SOLVERS: tuple[str, ...] = tuple(m.value for m in SolverMethod)
+#: the paper's solver
+DEFAULT_SOLVER: str = SolverMethod.EULER.value
 
 
 @dataclass

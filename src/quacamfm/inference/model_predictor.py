@@ -14,6 +14,7 @@ from typing import Any
 import torch
 
 from quacamfm.flow import PosePrior, SolverMethod
+from quacamfm.flow.solvers import DEFAULT_SOLVER
 from quacamfm.geometry.quaternion import quat_to_rotmat
 from quacamfm.models.base import PoseModel, SampleOutput, check_num_hypotheses
 
@@ -53,7 +54,7 @@ class ModelPredictor(Predictor):
         self,
         model: PoseModel,
         steps: int = 30,
-        solver: str = "euler",
+        solver: str = DEFAULT_SOLVER,
         device: str | torch.device = "cpu",
         image_size: int | None = None,
         name: str = "quacamfm",

@@ -10,7 +10,6 @@ on disk if there is one, else ``r_0``).
 
 from __future__ import annotations
 
-import json
 import math
 import warnings
 from pathlib import Path, PurePosixPath
@@ -19,9 +18,9 @@ import roma
 import torch
 
 from quacamfm.geometry.cameras import Cameras
-from quacamfm.utils import atomic_write_json
+from quacamfm.utils import atomic_write_json, read_json
 
-from ._text import require_file
+from .images import read_image_hw
 from .named import NamedCameras, validate_named, validated
 
 __all__ = ["read_transforms_json", "write_transforms_json", "is_transforms_json",
@@ -64,8 +63,6 @@ def _image_size(root: Path, file_path: str) -> tuple[float, float] | None:
     found = _resolve_image(root, file_path)
     if found is None:
         return None
-    from quacamfm.data.transforms import read_image_hw
-
     h, w = read_image_hw(found)
     return float(h), float(w)
 
@@ -75,11 +72,7 @@ def read_transforms_json(path: str | Path) -> NamedCameras:
     path = Path(path)
     if path.is_dir():
         path = path / "transforms.json"
-    path = require_file(path)
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"{path}: not valid JSON: {exc}") from None
+    data = read_json(path, "camera file")
     if not is_transforms_json(data):
         raise ValueError(f"{path}: not a transforms.json (no 'frames' list)")
     if not data["frames"]:

@@ -14,6 +14,7 @@ from typing import Any
 
 import torch
 
+from quacamfm.flow.solvers import DEFAULT_SOLVER
 from quacamfm.geometry.epipolar import intrinsics_matrices
 from quacamfm.inference.guidance import EpipolarGuidance, GuidanceConfig, parse_guidance_options
 from quacamfm.inference.model_predictor import ModelPredictor
@@ -67,9 +68,9 @@ def _build(ctx: BuildContext) -> GuidedPredictor:
         opts["last_steps"] = int(ctx.options["guidance_steps"])
     if ctx.options.get("guidance_strength") is not None:
         opts["strength"] = float(ctx.options["guidance_strength"])
-    return GuidedPredictor(model, guidance=GuidanceConfig(**opts),
-                           steps=ctx.option("steps", 30), solver=ctx.option("solver", "euler"),
-                           device=ctx.device, name=ctx.label, checkpoint=ctx.checkpoint)
+    return GuidedPredictor(model, guidance=GuidanceConfig(**opts), steps=ctx.option("steps", 30),
+                           solver=ctx.option("solver", DEFAULT_SOLVER), device=ctx.device,
+                           name=ctx.label, checkpoint=ctx.checkpoint)
 
 
 GUIDED = MethodSpec(

@@ -5,6 +5,7 @@ its ablation QuacamFM-lerp (the quaternion as a plain 4-vector), both
 
 from __future__ import annotations
 
+from quacamfm.flow.solvers import DEFAULT_SOLVER
 from quacamfm.inference.model_predictor import ModelPredictor
 from quacamfm.models.pose_flow import PoseFlowModel
 
@@ -17,7 +18,7 @@ def build_flow_predictor(ctx: BuildContext) -> ModelPredictor:
     """The flow model of ``ctx.model`` with the run's ``steps`` (default 30) and ``solver``
     (default Euler, the paper's)."""
     return ModelPredictor(ctx.model, steps=ctx.option("steps", 30),
-                          solver=ctx.option("solver", "euler"), device=ctx.device,
+                          solver=ctx.option("solver", DEFAULT_SOLVER), device=ctx.device,
                           name=ctx.label, checkpoint=ctx.checkpoint,
                           method=ctx.options.get("method"))
 

@@ -20,6 +20,7 @@ import torch
 from torch import nn
 
 from quacamfm.configs.model import ModelConfig
+from quacamfm.flow.solvers import DEFAULT_SOLVER
 from quacamfm.geometry.quaternion import quat_inv, quat_mul, quat_to_rotmat
 
 from .backbones import build_backbone
@@ -168,12 +169,12 @@ class PoseModel(nn.Module):
         return k
 
     def sample(self, feats: torch.Tensor, num_hypotheses: int, generator: torch.Generator,
-               steps: int | None = None, solver: str = "euler",
+               steps: int | None = None, solver: str = DEFAULT_SOLVER,
                record: bool = False) -> SampleOutput:
         raise NotImplementedError
 
     def predict(self, images: torch.Tensor, num_hypotheses: int, generator: torch.Generator,
-                steps: int | None = 30, solver: str = "euler",
+                steps: int | None = 30, solver: str = DEFAULT_SOLVER,
                 record: bool = False) -> SampleOutput:
         """``sample(encode(images), ...)`` for ``images (B, N, 3, S, S)`` in [0, 1]."""
         with torch.no_grad():

@@ -42,7 +42,7 @@ import torch.nn.functional as F
 
 from quacamfm.configs.model import ModelConfig
 from quacamfm.flow import SPHERE, PosePrior, TranslationLerpPath, build_rotation_path, integrate
-from quacamfm.flow.solvers import VelocityFn
+from quacamfm.flow.solvers import DEFAULT_SOLVER, VelocityFn
 from quacamfm.geometry.quaternion import check_rotmat, quat_to_rotmat, rotmat_to_quat
 
 from .base import PoseModel, SampleOutput, geometry_precision, recanonicalize
@@ -207,7 +207,7 @@ class PoseFlowModel(PoseModel):
         num_hypotheses: int,
         generator: torch.Generator,
         steps: int = 30,
-        solver: str = "euler",
+        solver: str = DEFAULT_SOLVER,
         record: bool = False,
         velocity_wrapper: Callable[[VelocityFn], VelocityFn] | None = None,
     ) -> SampleOutput:

@@ -27,6 +27,7 @@ import torch
 import torch.nn.functional as F
 
 from quacamfm.configs.model import ModelConfig
+from quacamfm.flow.solvers import DEFAULT_SOLVER
 from quacamfm.geometry.quaternion import quat_canonical_sign, rotmat_to_quat
 
 from .base import SampleOutput, geometry_precision, recanonicalize
@@ -84,7 +85,7 @@ class PoseRegModel(TrunkPoseModel):
 
     @torch.no_grad()
     def sample(self, feats: torch.Tensor, num_hypotheses: int, generator: torch.Generator,
-               steps: int | None = None, solver: str = "euler",
+               steps: int | None = None, solver: str = DEFAULT_SOLVER,
                record: bool = False) -> SampleOutput:
         """K identical copies of the regressed poses, ``(B, K, N, .)``, frame 0 = identity."""
         if not isinstance(generator, torch.Generator):

@@ -9,7 +9,8 @@
 * with ``cache_features`` (frozen backbone only) the backbone's features are computed once
   (rank 0, :func:`~quacamfm.models.feature_cache.build_feature_cache` over the deterministic
   crop) and the transformer trains on :class:`~quacamfm.models.feature_cache.CachedFeatureDataset`;
-* the model from the method catalog (:func:`quacamfm.methods.build_model`), wrapped in ``DistributedDataParallel`` when
+* the model from the method catalog (:func:`quacamfm.methods.build_model`), wrapped in
+  ``DistributedDataParallel`` when
   ``WORLD_SIZE > 1``; AdamW (no weight decay on biases and norms), linear warm-up + cosine,
   global-norm clipping, optional EMA (``torch.optim.swa_utils.AveragedModel``);
 * mixed precision (``optim.amp``): autocast bf16 on CUDA or CPU, fp16 (with a gradient scaler) on
