@@ -58,8 +58,8 @@ class Import:
     line: int
     top: bool  # a top-level statement before the first def/class
 
-    def where(self, modules: dict[str, Path]) -> str:
-        return f"{modules[self.source].relative_to(SRC.parent)}:{self.line}"
+    def where(self, modules: dict[str, Path], root: Path) -> str:
+        return f"{modules[self.source].relative_to(root)}:{self.line}"
 
 
 def module_map(src: Path = SRC, pkg: str = PKG) -> dict[str, Path]:
@@ -158,7 +158,7 @@ def find_cycles(modules: dict[str, Path], imports: list[Import]) -> list[list[st
     return sccs
 
 
-def private_attribute_uses(modules: dict[str, Path]) -> list[str]:
+def private_attribute_uses(modules: dict[str, Path], root: Path) -> list[str]:
     """``alias._name`` where ``alias`` is a package module bound by an import in the file."""
     found = []
     for mod, path in modules.items():
@@ -174,7 +174,7 @@ def private_attribute_uses(modules: dict[str, Path]) -> list[str]:
             if (isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name)
                     and node.value.id in aliases and node.attr.startswith("_")
                     and not node.attr.startswith("__")):
-                found.append(f"{path.relative_to(SRC.parent)}:{node.lineno}: "
+                found.append(f"{path.relative_to(root)}:{node.lineno}: "
                              f"{node.value.id}.{node.attr} reaches into {aliases[node.value.id]}")
     return found
 
@@ -194,27 +194,27 @@ def check_package(src: Path = SRC, pkg: str = PKG) -> list[str]:
         if slayer is None or tlayer is None:
             continue
         if tlayer > slayer:
-            problems.append(f"{imp.where(modules)}: {imp.source} (layer {slayer}, {skey or pkg}) "
+            problems.append(f"{imp.where(modules, src.parent)}: {imp.source} (layer {slayer}, {skey or pkg}) "
                             f"imports {imp.target} (layer {tlayer}, {tkey}), a higher layer")
         if not imp.top and slayer < LAZY_LAYER:
-            problems.append(f"{imp.where(modules)}: {imp.source} imports {imp.target} inside a "
+            problems.append(f"{imp.where(modules, src.parent)}: {imp.source} imports {imp.target} inside a "
                             "function/block or after the first def/class (move it to the top)")
         private = [n for n in imp.names if n.startswith("_") and not n.startswith("__")]
         if private:
-            problems.append(f"{imp.where(modules)}: {imp.source} imports private "
+            problems.append(f"{imp.where(modules, src.parent)}: {imp.source} imports private "
                             f"{', '.join(private)} from {imp.target}")
         tail = imp.target.rsplit(".", 1)[-1]
         if tail.startswith("_") and not tail.startswith("__"):
             parent = imp.target.rsplit(".", 1)[0]
             if not (imp.source == parent or imp.source.startswith(parent + ".")):
-                problems.append(f"{imp.where(modules)}: {imp.source} imports {imp.target}, "
+                problems.append(f"{imp.where(modules, src.parent)}: {imp.source} imports {imp.target}, "
                                 f"private to {parent}")
     for comp in find_cycles(modules, imports):
-        lines = [imp.where(modules) for imp in imports
+        lines = [imp.where(modules, src.parent) for imp in imports
                  if imp.source in comp and imp.target in comp]
         problems.append(f"import cycle of {len(comp)}: {', '.join(comp)} (imports at "
                         f"{', '.join(lines)})")
-    problems += private_attribute_uses(modules)
+    problems += private_attribute_uses(modules, src.parent)
     return problems
 
 

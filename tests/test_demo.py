@@ -8,9 +8,9 @@ from pathlib import Path
 import pytest
 import torch
 
-import quacamfm.predict as predict_mod
+import quacamfm.app.assets as assets_mod
+from quacamfm.app.demo import run_demo, write_demo_sequences
 from quacamfm.cli.main import main
-from quacamfm.demo import run_demo, write_demo_sequences
 from quacamfm.io import read_cameras
 
 torch.set_num_threads(1)
@@ -18,14 +18,15 @@ torch.set_num_threads(1)
 
 @pytest.fixture(scope="module")
 def ckpt(tmp_path_factory) -> Path:
-    from quacamfm.training.checkpoint import build_model_from_config, capture_rng, save_checkpoint
+    from quacamfm.methods import build_model
+    from quacamfm.training.checkpoint import capture_rng, save_checkpoint
     from quacamfm.training.presets import get_preset
 
     run = tmp_path_factory.mktemp("ck") / "run"
     cfg = get_preset("tiny")
     cfg.out_dir = str(run)
     torch.manual_seed(0)
-    model = build_model_from_config(cfg)
+    model = build_model(cfg.model)
     state = {"step": 0, "data": {"epoch": 0, "batch_in_epoch": 0}, "model": model.state_dict(),
              "ema": None, "optimizer": torch.optim.AdamW(model.parameters()).state_dict(),
              "scheduler": None, "scaler": None, "rng": capture_rng()}
@@ -80,7 +81,7 @@ def test_demo_photos_folder(ckpt, tmp_path):
 
 
 def test_demo_without_any_checkpoint_is_a_clear_error(tmp_path, monkeypatch, capsys):
-    monkeypatch.setattr(predict_mod, "ASSETS_DIR", tmp_path / "empty_assets")
+    monkeypatch.setattr(assets_mod, "ASSETS_DIR", tmp_path / "empty_assets")
     with pytest.raises(FileNotFoundError, match="no embedded checkpoint"):
         run_demo(tmp_path / "out", progress=False)
     assert not (tmp_path / "out").exists()

@@ -12,10 +12,12 @@ import numpy as np
 import pytest
 import torch
 from PIL import Image
-from quacamfm.demo import write_demo_sequences
-from quacamfm.predict import crop_to_original_intrinsics, default_checkpoint, predict_folder
 
+from quacamfm.app.assets import default_checkpoint
+from quacamfm.app.demo import write_demo_sequences
+from quacamfm.app.predict import predict_folder
 from quacamfm.cli.main import main
+from quacamfm.geometry.cameras import crop_to_original_intrinsics
 from quacamfm.io import read_cameras
 
 torch.set_num_threads(1)
@@ -24,18 +26,16 @@ torch.set_num_threads(1)
 def make_tiny_checkpoint(run_dir: Path, rotation_path: str = "slerp",
                          method: str = "quacamfm") -> Path:
     """Untrained tiny model written by the training checkpoint writer."""
-    from quacamfm.predict import _register_baseline_models
-
-    from quacamfm.training.checkpoint import build_model_from_config, capture_rng, save_checkpoint
+    from quacamfm.methods import build_model
+    from quacamfm.training.checkpoint import capture_rng, save_checkpoint
     from quacamfm.training.presets import get_preset
 
-    _register_baseline_models()
     cfg = get_preset("tiny")
     cfg.out_dir = str(run_dir)
     cfg.model.rotation_path = rotation_path
     cfg.model.method = method
     torch.manual_seed(0)
-    model = build_model_from_config(cfg)
+    model = build_model(cfg.model)
     opt = torch.optim.AdamW(model.parameters())
     state = {"step": 0, "data": {"epoch": 0, "batch_in_epoch": 0}, "model": model.state_dict(),
              "ema": None, "optimizer": opt.state_dict(), "scheduler": None, "scaler": None,
@@ -152,7 +152,7 @@ def test_same_seed_same_cameras_and_two_methods(folder, ckpt, tmp_path):
     lerp = make_tiny_checkpoint(tmp_path / "lerp", rotation_path="lerp")
     out = tmp_path / "two"
     res = predict_folder(folder, out, checkpoint=ckpt, steps=2, progress=False,
-                         methods=["quacamfm", f"quacamfm-lerp={lerp}"], write_figures=False)
+                         methods=["quacamfm", f"quacamfm-lerp:{lerp}"], write_figures=False)
     assert [r.label for r in res.runs] == ["quacamfm", "quacamfm-lerp"]
     assert res.runs[0].R_traj.shape == (3, 4, 3, 3)  # steps + 1 recorded states
     html = (out / "viewer.html").read_text()
@@ -166,7 +166,7 @@ def test_same_seed_same_cameras_and_two_methods(folder, ckpt, tmp_path):
                           write_figures=False)
     assert [r.label for r in res3.runs] == ["quacamfm-lerp"]
     # naming a method the checkpoint is not: refused, nothing written
-    with pytest.raises(ValueError, match="not method 'quacamfm-lerp'"):
+    with pytest.raises(ValueError, match="holds a 'quacamfm' model"):
         predict_folder(folder, tmp_path / "bad", checkpoint=ckpt, methods=["quacamfm-lerp"],
                        progress=False)
     assert not (tmp_path / "bad").exists()
@@ -286,7 +286,7 @@ def test_diffusion_trajectory_thinned_in_viewer(folder, ckpt, tmp_path):
     diff = make_tiny_checkpoint(tmp_path / "diff", method="diffusion")
     out = tmp_path / "d"
     res = predict_folder(folder, out, checkpoint=ckpt, steps=2, progress=False,
-                         methods=["quacamfm", f"diffusion={diff}"], write_figures=False)
+                         methods=["quacamfm", f"diffusion:{diff}"], write_figures=False)
     run = res.runs[1]
     assert run.label == "diffusion" and run.R_traj.shape[0] > 61  # T = 100 DDPM steps
     html = (out / "viewer.html").read_text()
@@ -301,21 +301,29 @@ def test_diffusion_trajectory_thinned_in_viewer(folder, ckpt, tmp_path):
 
 
 def test_k_hypotheses_export_their_consensus_or_medoid(export, folder, ckpt, tmp_path):
+    from quacamfm.data.photos import PhotoFolder
     from quacamfm.inference.consensus import consensus_pose
+    from quacamfm.inference.uncertainty import hypothesis_uncertainty
+    from quacamfm.methods import build_predictor
 
     res, out = export  # K = 3, default aggregate
     run = res.runs[0]
     assert run.selection == "consensus"
-    c = consensus_pose(run.R, run.t)
+    # the K hypotheses of the plain method, same seed: what the export aggregated
+    plain = build_predictor("quacamfm", default_checkpoint=ckpt, steps=3)
+    item = PhotoFolder(folder, image_size=plain.image_size)[0]
+    hyp = plain.predict(item, 3, torch.Generator().manual_seed(0))
+    R_k = hyp.R_cam_from_world.double()
+    c = consensus_pose(R_k, hyp.t_cam_from_world.double())
     R0 = c.R_cam_from_world[0]
     # exported = the consensus re-expressed with camera 0 as the world frame
     np.testing.assert_allclose(run.R_export.numpy(), (c.R_cam_from_world @ R0.T).numpy(),
-                               atol=1e-9)
+                               atol=1e-5)
     np.testing.assert_allclose(run.R_export[0].numpy(), np.eye(3), atol=1e-9)
     np.testing.assert_allclose(run.t_export[0].numpy(), 0.0, atol=1e-9)
     rel = lambda R: R[:, None] @ R[None].transpose(-1, -2)  # noqa: E731
     np.testing.assert_allclose(rel(run.R_export).numpy(), rel(c.R_cam_from_world).numpy(),
-                               atol=1e-9)
+                               atol=1e-5)
     np.testing.assert_allclose(res.cameras.cameras.R_cam_from_world.numpy(),
                                run.R_export.numpy(), atol=1e-6)
     facts = json.loads((out / "prediction.json").read_text())
@@ -325,8 +333,10 @@ def test_k_hypotheses_export_their_consensus_or_medoid(export, folder, ckpt, tmp
                            progress=False, aggregate="medoid", write_figures=False)
     rm = res_m.runs[0]
     assert rm.selection == "medoid"
-    np.testing.assert_allclose(rm.R_export.numpy(), rm.R[rm.medoid].numpy())
-    np.testing.assert_allclose(rm.R.numpy(), run.R.numpy())  # same seed, same hypotheses
+    medoid, spread = hypothesis_uncertainty(R_k)
+    np.testing.assert_allclose(rm.R_export.numpy(), R_k[medoid].numpy(), atol=1e-5)
+    np.testing.assert_allclose(rm.spread_deg.numpy(), spread.numpy(), atol=1e-3)
+    np.testing.assert_allclose(run.spread_deg.numpy(), spread.numpy(), atol=1e-3)
     with pytest.raises(ValueError, match="--aggregate must be one of"):
         predict_folder(folder, tmp_path / "x", checkpoint=ckpt, hypotheses=3, progress=False,
                        aggregate="mean")

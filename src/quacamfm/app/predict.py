@@ -142,9 +142,11 @@ def method_specs(methods: list[str] | None, checkpoint: str | Path | None, hypot
     out = []
     for s in specs:
         label, name, arg = parse_method_spec(s)
+        if "=" not in str(s).split(":", 1)[0]:
+            label = name  # the viewer's and the tables' label: the method, not its file
         if hypotheses > 1 and name not in AGGREGATES:
-            s = f"{label}={aggregate}:{name}" + (f":{arg}" if arg else "")
-        out.append(s)
+            name = f"{aggregate}:{name}"
+        out.append(f"{label}={name}" + (f":{arg}" if arg else ""))
     return out, ck
 
 
