@@ -60,11 +60,12 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def _print_summary(results: dict, files: dict | None) -> None:
-    from quacamfm.evaluation.report import _frames, _protocols, _selections, markdown_table
+    from quacamfm.evaluation.report import markdown_table
+    from quacamfm.evaluation.results import result_frames, result_protocols, result_selections
 
-    for proto in _protocols(results):
-        for n in _frames(results):
-            for sel in _selections(results):
+    for proto in result_protocols(results):
+        for n in result_frames(results):
+            for sel in result_selections(results):
                 table = markdown_table(results, proto, n, sel)
                 if table:
                     title = "first hypothesis" if sel == "first" else "best of K (oracle)"

@@ -22,7 +22,6 @@ Timings are never used by tests (only the structure and consistency of the table
 from __future__ import annotations
 
 import statistics
-import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -30,9 +29,10 @@ from typing import Any
 import torch
 
 from quacamfm.flow.solvers import DEFAULT_SOLVER
+from quacamfm.geometry.quaternion import quat_to_rotmat
 from quacamfm.utils import atomic_write_json, atomic_write_text
 
-from .predictors import Predictor, _sync, build_predictor
+from .predictors import Predictor, Timer, build_predictor
 from .runner import parse_frames
 
 __all__ = ["bench_item", "peak_memory_mib", "run_bench", "bench_table", "bench_paper_table",
@@ -47,8 +47,6 @@ def bench_item(num_frames: int, image_size: int, generator: torch.Generator) -> 
     q = torch.randn((n, 4), generator=generator)
     q = q / q.norm(dim=-1, keepdim=True)
     q[0] = torch.tensor([0.0, 0.0, 0.0, 1.0])
-    from quacamfm.geometry.quaternion import quat_to_rotmat
-
     t = torch.randn((n, 3), generator=generator)
     t[0] = 0.0
     return {"images": images, "R_cam_from_world": quat_to_rotmat(q), "t_cam_from_world": t,
@@ -81,11 +79,10 @@ def _bench_one(pred: Predictor, n: int, k: int, repeats: int, seed: int) -> dict
     walls, parts = [], {"backbone": [], "flow": [], "total": []}
     for r in range(repeats):
         gen = torch.Generator().manual_seed(int(seed) + 1 + r)
-        _sync(dev)
-        t0 = time.perf_counter()
-        out = pred.predict(item, k, gen)
-        _sync(dev)
-        walls.append(time.perf_counter() - t0)
+        timer = Timer(dev)  # CUDA synchronised before and after
+        with timer.section("wall"):
+            out = pred.predict(item, k, gen)
+        walls.append(timer.parts["wall"])
         for p in parts:
             parts[p].append(out.extra.get(f"time_{p}_s"))
     mem, mem_kind = peak_memory_mib(dev)

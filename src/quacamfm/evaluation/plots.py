@@ -13,7 +13,7 @@ from typing import Any
 
 from quacamfm.utils import atomic_path
 
-from .report import METRIC_COLUMNS
+from .results import METRIC_COLUMNS
 
 __all__ = ["plot_metrics_vs_frames", "plot_name"]
 

@@ -16,8 +16,17 @@ from typing import Any
 
 from quacamfm.utils import atomic_write_json, atomic_write_text, read_json
 
+from .plots import plot_metrics_vs_frames
+from .results import (
+    METRIC_COLUMNS,
+    SELECTION_TITLES,
+    metric_columns,
+    result_frames,
+    result_protocols,
+    result_selections,
+)
+
 __all__ = [
-    "METRIC_COLUMNS",
     "csv_rows",
     "markdown_table",
     "markdown_report",
@@ -26,23 +35,8 @@ __all__ = [
     "write_report",
 ]
 
-#: metric columns per protocol, in table order (the paper's main three first)
-METRIC_COLUMNS: dict[str, list[str]] = {
-    "posediffusion": ["RRA@15", "RTA@15", "AUC@30", "RRA@5", "RTA@5", "RRA@30", "RTA@30"],
-    "relpose": ["RotAcc@15", "CamCentreAcc@0.1"],
-}
-_SELECTION_TITLE = {
-    "first": "first hypothesis",
-    "best_of_k_oracle": "best of K (ORACLE selection with ground truth)",
-}
 CSV_FIELDS = ["method", "num_frames", "selection", "num_hypotheses", "protocol", "category",
               "num_samples", "num_pairs"]
-
-
-def _cols(protocol: str) -> list[str]:
-    if protocol not in METRIC_COLUMNS:
-        raise ValueError(f"unknown protocol {protocol!r} in results")
-    return METRIC_COLUMNS[protocol]
 
 
 def csv_rows(results: dict[str, Any]) -> list[dict[str, Any]]:
@@ -55,11 +49,11 @@ def csv_rows(results: dict[str, Any]) -> list[dict[str, Any]]:
         for cat, vals in sorted(r["per_category"].items()):
             rows.append(base | {"category": cat, "num_samples": vals.get("num_samples", ""),
                                 "num_pairs": vals.get("num_pairs", "")}
-                        | {m: vals.get(m) for m in _cols(r["protocol"])})
+                        | {m: vals.get(m) for m in metric_columns(r["protocol"])})
         rows.append(base | {"category": "mean", "num_samples": r.get("num_samples", ""),
                             "num_pairs": sum(int(v.get("num_pairs", 0))
                                              for v in r["per_category"].values())}
-                    | {m: r["mean"].get(m) for m in _cols(r["protocol"])})
+                    | {m: r["mean"].get(m) for m in metric_columns(r["protocol"])})
     return rows
 
 
@@ -82,7 +76,7 @@ def markdown_table(results: dict[str, Any], protocol: str, num_frames: int,
                    selection: str = "first", category: str | None = None) -> str:
     """Markdown table, rows = methods, columns = metrics of ``protocol`` at ``num_frames``;
     ``category=None`` gives the mean over categories. Empty string if nothing matches."""
-    cols = _cols(protocol)
+    cols = metric_columns(protocol)
     rows = [r for r in results["results"] if r["protocol"] == protocol
             and r["num_frames"] == num_frames and r["selection"] == selection]
     if category is not None:
@@ -96,20 +90,6 @@ def markdown_table(results: dict[str, Any], protocol: str, num_frames: int,
     return "\n".join(lines)
 
 
-def _frames(results: dict[str, Any]) -> list[int]:
-    return sorted({int(r["num_frames"]) for r in results["results"]})
-
-
-def _selections(results: dict[str, Any]) -> list[str]:
-    have = {r["selection"] for r in results["results"]}
-    return [s for s in _SELECTION_TITLE if s in have] + sorted(have - set(_SELECTION_TITLE))
-
-
-def _protocols(results: dict[str, Any]) -> list[str]:
-    have = {r["protocol"] for r in results["results"]}
-    return [p for p in METRIC_COLUMNS if p in have]
-
-
 def markdown_report(results: dict[str, Any], per_category: bool = True) -> str:
     """The whole Markdown report: main tables per protocol, N and selection, then (optionally)
     per-category tables of the first hypothesis."""
@@ -119,16 +99,16 @@ def markdown_report(results: dict[str, Any], per_category: bool = True) -> str:
            f"Dataset: `{cfg.get('dataset', '?')}`; K = {k} hypotheses; seed {cfg.get('seed', '?')};"
            f" {cfg.get('steps', '?')} {cfg.get('solver', '?')} steps. Metrics in percent; pairs "
            "pooled per category, then the mean over categories.", ""]
-    for proto in _protocols(results):
-        for n in _frames(results):
-            for sel in _selections(results):
+    for proto in result_protocols(results):
+        for n in result_frames(results):
+            for sel in result_selections(results):
                 table = markdown_table(results, proto, n, sel)
                 if table:
-                    out += [f"## {proto}, N = {n}, {_SELECTION_TITLE.get(sel, sel)}", "", table,
+                    out += [f"## {proto}, N = {n}, {SELECTION_TITLES.get(sel, sel)}", "", table,
                             ""]
     if per_category:
-        for proto in _protocols(results):
-            for n in _frames(results):
+        for proto in result_protocols(results):
+            for n in result_frames(results):
                 cats = sorted({c for r in results["results"]
                                if r["protocol"] == proto and r["num_frames"] == n
                                for c in r["per_category"]})
@@ -201,8 +181,6 @@ def write_report(results: dict[str, Any], out_dir: str | Path, plots: bool = Tru
                              "metrics_csv": str(out / "metrics.csv"),
                              "tables_md": str(out / "tables.md"), "plots": []}
     if plots:
-        from .plots import plot_metrics_vs_frames
-
         files["plots"] = [str(p) for p in plot_metrics_vs_frames(results, out / "plots")]
     atomic_write_text(out / "metrics.csv", _csv_text(csv_rows(results)))
     atomic_write_text(out / "tables.md", markdown_report(results) + "\n")

@@ -35,6 +35,7 @@ from quacamfm.flow.solvers import DEFAULT_SOLVER
 from . import metrics
 from .predictors import Prediction, Predictor, build_predictor
 from .protocols import aggregate, evaluate_sample, get_protocol
+from .report import write_report
 
 __all__ = [
     "parse_frames",
@@ -253,8 +254,6 @@ def run_eval(
             results["samples"].extend({"method": pred.name, "num_frames": n} | s
                                       for s in out["samples"])
     if out_dir is not None:
-        from .report import write_report
-
         results["files"] = write_report(results, out_dir)
     return results
 

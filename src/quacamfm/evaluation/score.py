@@ -23,6 +23,8 @@ from typing import Any
 
 import torch
 
+from quacamfm.io import read_cameras
+
 from . import metrics
 from .protocols import Protocol, aggregate, evaluate_sample, get_protocol
 
@@ -174,8 +176,6 @@ def score_files(pred_path: str | Path, gt_path: str | Path, protocol: str = "bot
     for label, path in (("prediction", pred_path), ("ground truth", gt_path)):
         if not Path(path).exists():
             raise FileNotFoundError(f"{label} file not found: {path}")
-    from quacamfm.io import read_cameras
-
     gt = read_cameras(gt_path)
     pred = read_cameras(pred_path)
     out = score_named(pred, gt, protocol=protocol)

@@ -17,6 +17,8 @@ from typing import Any
 from quacamfm.flow.solvers import SOLVERS
 
 from .predictors import Predictor, build_predictor
+from .report import write_report
+from .runner import run_eval
 
 __all__ = ["SWEEP_KEYS", "parse_sweep", "expand_sweep", "run_sweep"]
 
@@ -90,15 +92,11 @@ def expand_sweep(
 def run_sweep(methods: Sequence[str | Predictor], sweep: str, dataset_spec: Any,
               **kwargs: Any) -> dict[str, Any]:
     """:func:`run_eval` over the predictors of :func:`expand_sweep` (``kwargs`` as run_eval's)."""
-    from .runner import run_eval
-
     opts = {k: kwargs[k] for k in ("device", "steps", "solver") if k in kwargs}
     preds = expand_sweep(methods, sweep, **opts)
     out_dir = kwargs.pop("out_dir", None)
     res = run_eval(preds, dataset_spec, **kwargs)
     res["config"]["sweep"] = str(sweep)
     if out_dir is not None:
-        from .report import write_report
-
         res["files"] = write_report(res, out_dir)
     return res
