@@ -193,21 +193,22 @@ def check_package(src: Path = SRC, pkg: str = PKG) -> list[str]:
         (skey, slayer), (tkey, tlayer) = layer_of(imp.source), layer_of(imp.target)
         if slayer is None or tlayer is None:
             continue
+        at = imp.where(modules, src.parent)
         if tlayer > slayer:
-            problems.append(f"{imp.where(modules, src.parent)}: {imp.source} (layer {slayer}, {skey or pkg}) "
+            problems.append(f"{at}: {imp.source} (layer {slayer}, {skey or pkg}) "
                             f"imports {imp.target} (layer {tlayer}, {tkey}), a higher layer")
         if not imp.top and slayer < LAZY_LAYER:
-            problems.append(f"{imp.where(modules, src.parent)}: {imp.source} imports {imp.target} inside a "
+            problems.append(f"{at}: {imp.source} imports {imp.target} inside a "
                             "function/block or after the first def/class (move it to the top)")
         private = [n for n in imp.names if n.startswith("_") and not n.startswith("__")]
         if private:
-            problems.append(f"{imp.where(modules, src.parent)}: {imp.source} imports private "
+            problems.append(f"{at}: {imp.source} imports private "
                             f"{', '.join(private)} from {imp.target}")
         tail = imp.target.rsplit(".", 1)[-1]
         if tail.startswith("_") and not tail.startswith("__"):
             parent = imp.target.rsplit(".", 1)[0]
             if not (imp.source == parent or imp.source.startswith(parent + ".")):
-                problems.append(f"{imp.where(modules, src.parent)}: {imp.source} imports {imp.target}, "
+                problems.append(f"{at}: {imp.source} imports {imp.target}, "
                                 f"private to {parent}")
     for comp in find_cycles(modules, imports):
         lines = [imp.where(modules, src.parent) for imp in imports

@@ -86,11 +86,12 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def _print_summary(results: dict, files: dict | None) -> None:
-    from quacamfm.evaluation.report import _frames, _protocols, _selections, markdown_table
+    from quacamfm.evaluation.report import markdown_table
+    from quacamfm.evaluation.results import result_frames, result_protocols, result_selections
 
-    for proto in _protocols(results):
-        for n in _frames(results):
-            for sel in _selections(results):
+    for proto in result_protocols(results):
+        for n in result_frames(results):
+            for sel in result_selections(results):
                 table = markdown_table(results, proto, n, sel)
                 if table:
                     title = "first hypothesis" if sel == "first" else "best of K (oracle)"
@@ -121,7 +122,8 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError("give the test set with --data SPEC (e.g. co3d:/data/co3d:seen)")
     if not args.out:
         raise ValueError("give an output folder with --out OUT")
-    from quacamfm.evaluation.runner import parse_dataset_spec, run_eval
+    from quacamfm.data.datasets import parse_dataset_spec
+    from quacamfm.evaluation.runner import run_eval
 
     _check_out(args.out, [parse_dataset_spec(args.data).root])
     from quacamfm.evaluation.sweeps import run_sweep

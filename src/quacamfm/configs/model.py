@@ -84,6 +84,8 @@ class ModelConfig:
             )
         if not 0.0 <= self.dropout < 1.0:
             raise ValueError(f"ModelConfig.dropout must be in [0, 1), got {self.dropout}")
+        if self.method == "quacamfm-lerp":  # one identity: the QuacamFM model, lerp path
+            self.method, self.rotation_path = "quacamfm", "lerp"
         if self.rotation_path not in ROTATION_PATHS:
             raise ValueError(
                 f"ModelConfig.rotation_path must be one of {ROTATION_PATHS}, got "
@@ -121,8 +123,6 @@ class ModelConfig:
         unknown = sorted(set(d) - known)
         if unknown:
             raise ValueError(f"unknown ModelConfig keys: {unknown}")
-        if d.get("method") == "quacamfm-lerp":  # older configs: the lerp ablation's old name
-            d = dict(d) | {"method": "quacamfm", "rotation_path": "lerp"}
         return cls(**d)
 
 

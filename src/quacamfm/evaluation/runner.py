@@ -36,6 +36,7 @@ from quacamfm.methods import build_predictor
 
 from . import metrics
 from .protocols import aggregate, evaluate_sample, get_protocol
+from .report import write_report
 
 __all__ = [
     "parse_frames",
@@ -256,8 +257,6 @@ def run_eval(
             results["samples"].extend({"method": pred.name, "num_frames": n} | s
                                       for s in out["samples"])
     if out_dir is not None:
-        from .report import write_report
-
         results["files"] = write_report(results, out_dir)
     return results
 
