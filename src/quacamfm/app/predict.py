@@ -172,9 +172,10 @@ def _run(pred: Predictor, spec: str, item: dict[str, Any], k: int, seed: int, de
         raise RuntimeError(f"method {pred.name!r} gave no camera a pose (e.g. COLMAP could not "
                            "reconstruct these photos)")
     ref = int(torch.nonzero(posed)[0])
-    R_all, t_all = to_reference_frame(torch.where(posed[:, None, None], R, torch.eye(3).double()),
-                                      torch.where(posed[:, None], t, 0.0), ref=ref)
-    R_all = roma.special_procrustes(R_all)  # float32 model output -> exact rotations
+    eye = torch.eye(3, dtype=torch.float64)
+    R = roma.special_procrustes(torch.where(posed[:, None, None], R, eye))  # exact rotations
+    R_all, t_all = to_reference_frame(R, torch.where(posed[:, None], t, 0.0), ref=ref)
+    R_all = roma.special_procrustes(R_all)
     spread = p.extra.get("spread_deg")
     spread = None if spread is None or k == 1 else torch.as_tensor(spread, dtype=torch.float64)
     if p.R_traj is not None:

@@ -23,7 +23,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "CPU).",
     )
     p.add_argument("--method", action="append", default=[], metavar="[LABEL=]NAME[:ARG]",
-                   help="method to time, repeatable (quacamfm:RUN_DIR, oracle, random, ...)")
+                   help="method to time, repeatable (quacamfm:RUN_DIR, oracle, random, ...; "
+                   "`quacamfm methods` lists the catalog)")
     p.add_argument("--frames", default="5,10,20", help="frame counts (default 5,10,20)")
     p.add_argument("--hypotheses", type=int, default=1, metavar="K", help="samples (default 1)")
     p.add_argument("--steps", type=int, default=30, help="integration steps (default 30)")

@@ -53,6 +53,7 @@ from torch.utils.data import Dataset
 
 from quacamfm.geometry.cameras import Cameras
 from quacamfm.geometry.canonical import ScaleRule
+from quacamfm.io.dispatch import read_cameras
 from quacamfm.io.images import load_rgb, read_image_hw
 from quacamfm.io.named import NamedCameras
 from quacamfm.io.pytorch3d_npz import load_npz_arrays
@@ -194,8 +195,6 @@ class PhotoFolder(Dataset):
                 torch.as_tensor(fl[order], dtype=t64), torch.as_tensor(pp[order], dtype=t64), hw,
             )  # fmt: skip
             return self._complete(src, have, cams)
-        from quacamfm.io import read_cameras
-
         named = read_cameras(src)
         have, order = self._matches([Path(x).name for x in named.names])
         sub = named.cameras[torch.tensor(order, dtype=torch.long)].to(torch.float64)

@@ -7,26 +7,16 @@ by +0.5 to match the datasets' intrinsics convention).
 
 from __future__ import annotations
 
-import importlib
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 import torch
 
+from quacamfm.extras import require
 from quacamfm.geometry.epipolar import MatchSet
 
-__all__ = ["SiftConfig", "sift_matches", "to_gray_u8", "require_opencv"]
-
-
-def require_opencv():
-    """The ``cv2`` module, or ``ModuleNotFoundError`` naming the extra that installs it."""
-    try:
-        return importlib.import_module("cv2")
-    except ImportError as exc:
-        raise ModuleNotFoundError(
-            "SIFT matching needs OpenCV, which is not installed: pip install "
-            '"quacamfm[guidance]" (or pip install opencv-python-headless)') from exc
+__all__ = ["SiftConfig", "sift_matches", "to_gray_u8"]
 
 
 def to_gray_u8(img: Any) -> np.ndarray:
@@ -65,7 +55,7 @@ def sift_matches(images: Any, cfg: SiftConfig | None = None) -> MatchSet:
     Returns a :class:`~quacamfm.geometry.epipolar.MatchSet` in pixel coordinates with pixel
     centres at ``+0.5``. Needs OpenCV (``pip install "quacamfm[guidance]"``).
     """
-    cv2 = require_opencv()
+    cv2 = require("cv2", "guidance", "SIFT matching (quacamfm-guided)")
     cfg = cfg or SiftConfig()
     grays = [to_gray_u8(im) for im in images]
     n = len(grays)

@@ -12,7 +12,6 @@ its model class if it learns) and add it to :data:`CATALOG` below.
 
 from __future__ import annotations
 
-import importlib.util
 import os
 from pathlib import Path
 from typing import Any
@@ -21,6 +20,7 @@ import torch
 
 from quacamfm.configs.model import ModelConfig
 from quacamfm.configs.train import TrainConfig
+from quacamfm.extras import require
 from quacamfm.inference.predictor import Predictor
 from quacamfm.models.base import PoseModel
 from quacamfm.models.checkpoint import (
@@ -90,12 +90,9 @@ def method_of_config(cfg: ModelConfig) -> str:
 
 def check_extras(spec: MethodSpec) -> None:
     """Refuse a method whose optional dependencies are missing, naming the install command
-    (before any work is done)."""
+    (before any work is done; :func:`quacamfm.extras.require`)."""
     for module, extra in spec.extras:
-        if importlib.util.find_spec(module) is None:
-            raise ModuleNotFoundError(
-                f"method {spec.name!r} needs the optional dependency {module!r}, which is not "
-                f'installed: pip install "quacamfm[{extra}]"')
+        require(module, extra, f"method {spec.name!r}")
 
 
 def parse_method_spec(spec: str) -> tuple[str, str, str | None]:

@@ -37,25 +37,16 @@ from typing import Any
 import numpy as np
 import torch
 
+from quacamfm.extras import require
 from quacamfm.inference.predictor import Prediction, Predictor, Timer
 from quacamfm.io.co3d import load_frame_annotations
 from quacamfm.models.base import check_num_hypotheses
 
 from .spec import BuildContext, MethodSpec
 
-__all__ = ["ColmapResult", "require_pycolmap", "run_colmap", "ColmapPredictor", "COLMAP"]
+__all__ = ["ColmapResult", "run_colmap", "ColmapPredictor", "COLMAP"]
 
 log = logging.getLogger(__name__)
-
-
-def require_pycolmap():
-    """Import pycolmap or raise a ``RuntimeError`` saying how to install it."""
-    try:
-        import pycolmap
-    except ImportError as exc:
-        raise RuntimeError("the COLMAP baseline needs pycolmap: pip install 'quacamfm[colmap]' "
-                           f"(or pip install pycolmap) [{exc}]") from exc
-    return pycolmap
 
 
 @dataclass
@@ -127,7 +118,7 @@ def run_colmap(
         max_features: SIFT features per image. num_threads, seed: COLMAP's; 1 thread and a
             fixed seed make the run repeatable.
     """
-    pycolmap = require_pycolmap()
+    pycolmap = require("pycolmap", "colmap", "the COLMAP baseline (--method colmap)")
     n = len(images)
     if n < 1:
         raise ValueError("run_colmap needs at least one image")
@@ -277,7 +268,7 @@ class ColmapPredictor(Predictor):
     def __init__(self, root: str | Path | None = None, device: str = "cpu",
                  max_features: int = 4096, num_threads: int = 1) -> None:
         super().__init__("cpu")
-        require_pycolmap()
+        require("pycolmap", "colmap", "the COLMAP baseline (--method colmap)")
         self.root = None if root is None else Path(root)
         if self.root is not None and not self.root.is_dir():
             raise FileNotFoundError(f"COLMAP dataset root not found: {self.root}")

@@ -177,7 +177,7 @@ def _leftovers(parent: Path, name: str) -> list[str]:
 
 
 def test_failure_during_export_leaves_out_untouched(folder, ckpt, tmp_path, monkeypatch):
-    import quacamfm.viz.viewer as viewer
+    import quacamfm.app.exports as exports
 
     out = tmp_path / "out"
     predict_folder(folder, out, checkpoint=ckpt, steps=2, progress=False, write_figures=False)
@@ -186,7 +186,7 @@ def test_failure_during_export_leaves_out_untouched(folder, ckpt, tmp_path, monk
     def boom(*a, **k):
         raise RuntimeError("interrupted while writing the viewer")
 
-    monkeypatch.setattr(viewer, "write_viewer", boom)
+    monkeypatch.setattr(exports, "write_viewer", boom)
     with pytest.raises(RuntimeError, match="interrupted"):
         predict_folder(folder, out, checkpoint=ckpt, steps=2, seed=5, progress=False)
     after = {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()}

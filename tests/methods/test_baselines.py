@@ -128,7 +128,7 @@ def test_cli_train_method_names(synth_root, cache_dir, tmp_path, capsys):
 
 def test_wrong_checkpoint_kind_refused(synth_root, cache_dir, tmp_path):
     run = _train("posereg", synth_root, cache_dir, tmp_path / "pr")
-    with pytest.raises(ValueError, match="DiffusionModel"):
+    with pytest.raises(ValueError, match="needs a 'diffusion' checkpoint.*holds a 'posereg'"):
         build_predictor(f"diffusion:{run}")
     with pytest.raises(ValueError, match="lerp"):
         build_predictor(f"quacamfm-lerp:{run}")
