@@ -130,6 +130,8 @@ def run_colmap(
     work = Path(work_dir)
     img_dir = work / "images"
     out_dir = work / "sparse"
+    log_level = pycolmap.logging.minloglevel
+    pycolmap.logging.minloglevel = max(int(log_level), 1)  # COLMAP's warnings, not its progress
     try:
         img_dir.mkdir(parents=True, exist_ok=True)
         out_dir.mkdir(parents=True, exist_ok=True)
@@ -195,6 +197,7 @@ def run_colmap(
         return ColmapResult(R, t, valid, int(valid.sum()), len(models),
                             time.perf_counter() - t_start)
     finally:
+        pycolmap.logging.minloglevel = log_level
         if tmp is not None:
             tmp.cleanup()
 
