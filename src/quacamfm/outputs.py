@@ -52,12 +52,12 @@ def check_not_input(out: str | os.PathLike, inputs: Iterable[str | os.PathLike |
                     flag: str = "--out") -> None:
     """Refuse an output path that is, contains or lies inside one of ``inputs``."""
     o = _resolve(out)
-    for inp in inputs:
-        if inp is None:
-            continue
-        i = _resolve(inp)
-        if o == i:
+    given = [inp for inp in inputs if inp is not None]
+    for inp in given:
+        if o == _resolve(inp):
             raise OutputError(f"{flag} {out} is an input ({inp}); choose another output path")
+    for inp in given:
+        i = _resolve(inp)
         if _within(i, o):
             raise OutputError(f"{flag} {out} contains the input {inp}; choose an output folder "
                               "outside the inputs")
@@ -76,7 +76,8 @@ def check_writable(path: str | os.PathLike, flag: str = "--out") -> None:
         probe = probe.parent
     if not probe.is_dir():
         raise OutputError(f"{flag} {path}: {probe} is a file, not a folder")
-    if not os.access(probe, os.W_OK | os.X_OK):
+    if not os.access(probe, os.W_OK | os.X_OK, effective_ids=os.access in
+                     os.supports_effective_ids):
         raise OutputError(f"{flag} {path}: cannot write there, the folder {probe} is not "
                           "writable (permission denied)")
 

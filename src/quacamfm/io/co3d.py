@@ -65,7 +65,7 @@ def read_co3d_sequence(path: str | Path, sequence: str | None = None) -> NamedCa
         if len(seqs) != 1:
             raise ValueError(f"{path}: holds {len(seqs)} sequences ({', '.join(seqs[:5])}"
                              f"{' ...' if len(seqs) > 5 else ''}); choose one with --sequence "
-                             "NAME (sequence= in Python)")
+                             "NAME (the sequence argument in Python)")
         sequence = seqs[0]
     chosen = [(i, f) for i, f in enumerate(frames)
               if isinstance(f, dict) and str(f.get("sequence_name")) == sequence]

@@ -111,7 +111,7 @@ def _guess_write_format(path: Path) -> str:
     if path.suffix == "" or path.is_dir():
         return "colmap"
     raise ValueError(f"{path}: cannot tell the output format from the name; choose it with "
-                     f"--to (fmt= in Python): one of {', '.join(WRITE_FORMATS)}")
+                     f"--to (the fmt argument in Python): one of {', '.join(WRITE_FORMATS)}")
 
 
 def write_cameras(path: str | Path, named: NamedCameras, fmt: str | None = None) -> Path:

@@ -134,8 +134,8 @@ def read_checkpoint(path: str | os.PathLike, map_location: str | torch.device = 
     try:
         ckpt = torch.load(path, map_location=map_location, weights_only=True)
     except Exception as e:  # noqa: BLE001 - any failure to unpickle means an unreadable file
-        raise ValueError(f"cannot read checkpoint {path} (corrupt or truncated?): "
-                         f"{type(e).__name__}: {e}") from e
+        raise ValueError(f"cannot read checkpoint {path}: not a checkpoint file, or corrupt or "
+                         f"truncated ({type(e).__name__})") from e
     if not isinstance(ckpt, dict) or ckpt.get("format") != FORMAT:
         raise ValueError(f"{path} is not a QuacamFM training checkpoint")
     if ckpt.get("version") != VERSION:
