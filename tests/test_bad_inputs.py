@@ -55,7 +55,8 @@ class World:
 
 
 def _untrained_run(run: Path, **model) -> Path:
-    from quacamfm.training.checkpoint import build_model_from_config, capture_rng, save_checkpoint
+    from quacamfm.methods import build_model
+    from quacamfm.training.checkpoint import capture_rng, save_checkpoint
     from quacamfm.training.presets import get_preset
 
     cfg = get_preset("tiny")
@@ -63,7 +64,7 @@ def _untrained_run(run: Path, **model) -> Path:
     for k, v in model.items():
         setattr(cfg.model, k, v)
     torch.manual_seed(0)
-    m = build_model_from_config(cfg)
+    m = build_model(cfg.model)
     state = {"step": 0, "data": {"epoch": 0, "batch_in_epoch": 0}, "model": m.state_dict(),
              "ema": None, "optimizer": torch.optim.AdamW(m.parameters()).state_dict(),
              "scheduler": None, "scaler": None, "rng": capture_rng()}

@@ -48,6 +48,7 @@ from typing import Any
 import torch
 
 from quacamfm.geometry.alignment import umeyama
+from quacamfm.geometry.cameras import camera_centres
 
 __all__ = [
     "PD_THRESHOLDS",
@@ -228,10 +229,6 @@ def auc(rot_err: Any, trans_err: Any, max_threshold: int = 30) -> float:
     return float(torch.cumsum(hist, 0).mean() * 100.0)
 
 
-def _centres(R: torch.Tensor, t: torch.Tensor) -> torch.Tensor:
-    return -(R.transpose(-1, -2) @ t[..., None])[..., 0]
-
-
 def camera_centre_errors(
     R_pred: torch.Tensor,
     t_pred: torch.Tensor,
@@ -248,14 +245,14 @@ def camera_centre_errors(
     (scale 0).
     """
     R_pred, t_pred, R_gt, t_gt, valid = _check_inputs(R_pred, t_pred, R_gt, t_gt, valid)
-    c_gt = _centres(R_gt, t_gt)
+    c_gt = camera_centres(R_gt, t_gt)
     scale = (c_gt - c_gt.mean(0)).norm(dim=-1).max()
     if not scale > 0:
         raise ValueError("ground-truth camera centres all coincide: the scene scale is zero")
     err = torch.full((R_gt.shape[0],), math.inf, dtype=_DT)
     if int(valid.sum()) < 2:
         return err
-    c_pred = _centres(R_pred[valid], t_pred[valid])
+    c_pred = camera_centres(R_pred[valid], t_pred[valid])
     s, R, t = umeyama(c_pred, c_gt[valid])
     aligned = s * c_pred @ R.T + t
     err[valid] = (aligned - c_gt[valid]).norm(dim=-1) / scale

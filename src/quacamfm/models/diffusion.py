@@ -3,7 +3,7 @@
 State per camera: the 7-vector ``x = (t_cam_from_world (3), q (4) XYZW)`` in the canonical frame
 (targets' quaternions with ``w >= 0``). The same
 :class:`~quacamfm.models.velocity.FrameTokenTransformer` as QuacamFM (equal capacity) gets the
-noisy state as its pose input and the timestep through its time embedding (``n / T`` in
+noisy pose vector as its pose input and the timestep through its time embedding (``n / T`` in
 [0, 1)), and predicts the noise ``epsilon (7)``.
 
 * Schedule: ``T = 100`` steps, **linear** ``beta_n`` from ``1e-4`` to ``0.1``,
@@ -55,7 +55,7 @@ class DiffusionModel(TrunkPoseModel):
     """DDPM pose model (see the module docstring); interface of
     :class:`~quacamfm.models.pose_flow.PoseFlowModel`."""
 
-    state_dim = 7
+    pose_vector_dim = 7
 
     def __init__(self, cfg: ModelConfig, build_backbone: bool = True,
                  feat_dim: int | None = None) -> None:
@@ -64,7 +64,7 @@ class DiffusionModel(TrunkPoseModel):
         betas, abar = linear_beta_schedule(NUM_STEPS, BETA_START, BETA_END)
         self.register_buffer("betas", betas.float(), persistent=False)
         self.register_buffer("alpha_bars", abar.float(), persistent=False)
-        self.net = FrameTokenTransformer(self.feat_dim, self.state_dim, {"eps": self.state_dim},
+        self.net = FrameTokenTransformer(self.feat_dim, self.pose_vector_dim, {"eps": self.pose_vector_dim},
                                          cfg, use_time=True)
 
     # ------------------------------------------------------------------ pieces
@@ -80,7 +80,7 @@ class DiffusionModel(TrunkPoseModel):
         return ab.sqrt() * x0 + (1.0 - ab).sqrt() * eps
 
     def denoise(self, tok: torch.Tensor, x: torch.Tensor, n: torch.Tensor) -> torch.Tensor:
-        """Predicted noise ``(B, N, 7)`` at noisy state ``x (B, N, 7)`` and steps ``n (B,)``, from
+        """Predicted noise ``(B, N, 7)`` at the noisy pose vector ``x (B, N, 7)`` and steps ``n (B,)``, from
         the image tokens ``tok = net.frame_tokens(feats)`` ``(B, N, d_model)`` (computed once per
         sample and reused over the time repeats, the T steps and the hypotheses)."""
         t = n.to(x.dtype) / self.num_steps
@@ -91,9 +91,9 @@ class DiffusionModel(TrunkPoseModel):
         return self.net.frame_tokens(feats)
 
     def trunk_pass(self, tok: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
-        """One denoiser evaluation on a random state (what ``bench`` times per step), from
+        """One denoiser evaluation on a random pose vector (what ``bench`` times per step), from
         :meth:`trunk_inputs`."""
-        x = torch.randn(*tok.shape[:2], self.state_dim, generator=generator,
+        x = torch.randn(*tok.shape[:2], self.pose_vector_dim, generator=generator,
                         device=generator.device).to(tok)
         n = torch.full((tok.shape[0],), self.num_steps // 2, device=tok.device)
         return self.denoise(tok, x, n)
@@ -113,7 +113,7 @@ class DiffusionModel(TrunkPoseModel):
         tok_r = self.trunk_inputs(feats).repeat(r, 1, 1)  # image tokens computed once
         gdev = generator.device
         n = torch.randint(0, self.num_steps, (r * B,), generator=generator, device=gdev)
-        eps = torch.randn(r * B, N, self.state_dim, generator=generator, device=gdev,
+        eps = torch.randn(r * B, N, self.pose_vector_dim, generator=generator, device=gdev,
                           dtype=x0.dtype)
         n, eps = n.to(feats.device), eps.to(feats.device)
         x_n = self.q_sample(x0, n, eps)
@@ -139,7 +139,7 @@ class DiffusionModel(TrunkPoseModel):
         B, N = feats.shape[:2]
         tok = self.trunk_inputs(feats).repeat_interleave(K, dim=0)  # once for all T steps
         gdev = generator.device
-        x = torch.randn(B * K, N, self.state_dim, generator=generator, device=gdev,
+        x = torch.randn(B * K, N, self.pose_vector_dim, generator=generator, device=gdev,
                         dtype=full_precision_dtype(feats.dtype)).to(feats.device)
         betas = self.betas.to(x)
         abar = self.alpha_bars.to(x)
