@@ -40,8 +40,12 @@ from quacamfm.geometry.cameras import Cameras, crop_to_original_intrinsics
 from quacamfm.geometry.canonical import to_reference_frame
 from quacamfm.inference.predictor import Prediction, Predictor
 from quacamfm.io import NamedCameras
-from quacamfm.methods import build_predictor, checkpoint_method, parse_method_spec
-from quacamfm.models.base import check_num_hypotheses
+from quacamfm.methods import (
+    build_predictor,
+    checkpoint_method,
+    parse_method_spec,
+    spec_checkpoints,
+)
 from quacamfm.outputs import check_output_dir, list_files, staged_output
 from quacamfm.utils import read_json
 
@@ -194,7 +198,8 @@ def _folder_label(folder: Path) -> str:
 
 
 def _check_options(hypotheses, steps, solver, aggregate, device) -> None:
-    check_num_hypotheses(hypotheses)
+    if isinstance(hypotheses, bool) or int(hypotheses) != hypotheses or hypotheses < 1:
+        raise ValueError(f"--hypotheses must be a positive integer, got {hypotheses!r}")
     if isinstance(steps, bool) or int(steps) != steps or steps < 1:
         raise ValueError(f"--steps must be a positive integer, got {steps!r}")
     if solver not in SOLVERS:
@@ -255,6 +260,12 @@ def predict_folder(
     if len(set(labels)) != len(labels):
         raise ValueError(f"each method may be given once, got {labels}")
 
+    inputs = [probe.folder, probe.gt_source, photos]
+    inputs += [c for s in specs for c in spec_checkpoints(s, default_ck)]
+    owned = owned_files(out) if out.is_dir() else None
+    check_output_dir(out, inputs=inputs, owned=owned, names=_EXPORT_FILES, overwrite=overwrite,
+                     what="`quacamfm predict` export")  # before any work
+
     bar = tqdm(total=len(specs) * 2 + 2, desc="predict", unit="stage", disable=not progress)
     preds = []
     for s in specs:
@@ -262,10 +273,6 @@ def predict_folder(
         preds.append(build_predictor(s, default_checkpoint=default_ck, device=device,
                                      steps=int(steps), solver=solver))
         bar.update(1)
-    inputs = [probe.folder, probe.gt_source, photos] + [c for p in preds for c in _checkpoints(p)]
-    owned = owned_files(out) if out.is_dir() else None
-    check_output_dir(out, inputs=inputs, owned=owned, names=_EXPORT_FILES, overwrite=overwrite,
-                     what="`quacamfm predict` export")
 
     bar.set_postfix_str("photos")
     sizes = [p.image_size for p in preds if p.image_size is not None]

@@ -79,7 +79,10 @@ def train_method_config(name: str) -> dict:
     """The ModelConfig fields that the learned catalog method ``name`` fixes."""
     from quacamfm.methods import get_method, learned_methods
 
-    spec = get_method(name)
+    try:
+        spec = get_method(name)
+    except ValueError as exc:
+        raise ValueError(f"--method: {exc}") from None
     if not spec.learns:
         raise ValueError(f"--method {name}: this method does not train; the learned methods "
                          f"are {', '.join(learned_methods())}")

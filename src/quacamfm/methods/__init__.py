@@ -14,6 +14,7 @@ from .catalog import (
     load_checkpoint,
     method_of_config,
     parse_method_spec,
+    spec_checkpoints,
 )
 from .spec import BuildContext, MethodSpec
 
@@ -31,4 +32,5 @@ __all__ = [
     "load_checkpoint",
     "method_of_config",
     "parse_method_spec",
+    "spec_checkpoints",
 ]

@@ -52,6 +52,7 @@ __all__ = [
     "build_model",
     "load_checkpoint",
     "checkpoint_method",
+    "spec_checkpoints",
     "describe_methods",
 ]
 
@@ -181,6 +182,21 @@ def _load_for(spec: MethodSpec, arg: str, device: str) -> tuple[PoseModel, str, 
                          f"{path} holds a {held!r} model (model.method={cfg.model.method!r}, "
                          f"rotation_path={cfg.model.rotation_path!r}); use {held}:{path}")
     return model, str(path), arg_options
+
+
+def spec_checkpoints(spec: str, default_checkpoint: str | os.PathLike | None = None
+                     ) -> list[str]:
+    """The checkpoint paths a method spec would read (wrappers followed), without loading them:
+    what a command checks its outputs against before any work."""
+    _label, name, arg = parse_method_spec(spec)
+    ms = CATALOG[name]
+    if ms.wraps:
+        return spec_checkpoints(arg, default_checkpoint) if arg else []
+    if ms.checkpoint_of is None:
+        return []
+    if arg:
+        return [ms.split_arg(arg)[0]]
+    return [str(default_checkpoint)] if default_checkpoint is not None else []
 
 
 def build_predictor(spec: str | Predictor, default_checkpoint: str | os.PathLike | None = None,

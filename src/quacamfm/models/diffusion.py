@@ -64,8 +64,8 @@ class DiffusionModel(TrunkPoseModel):
         betas, abar = linear_beta_schedule(NUM_STEPS, BETA_START, BETA_END)
         self.register_buffer("betas", betas.float(), persistent=False)
         self.register_buffer("alpha_bars", abar.float(), persistent=False)
-        self.net = FrameTokenTransformer(self.feat_dim, self.pose_vector_dim, {"eps": self.pose_vector_dim},
-                                         cfg, use_time=True)
+        d = self.pose_vector_dim
+        self.net = FrameTokenTransformer(self.feat_dim, d, {"eps": d}, cfg, use_time=True)
 
     # ------------------------------------------------------------------ pieces
     @staticmethod
@@ -80,8 +80,8 @@ class DiffusionModel(TrunkPoseModel):
         return ab.sqrt() * x0 + (1.0 - ab).sqrt() * eps
 
     def denoise(self, tok: torch.Tensor, x: torch.Tensor, n: torch.Tensor) -> torch.Tensor:
-        """Predicted noise ``(B, N, 7)`` at the noisy pose vector ``x (B, N, 7)`` and steps ``n (B,)``, from
-        the image tokens ``tok = net.frame_tokens(feats)`` ``(B, N, d_model)`` (computed once per
+        """Predicted noise ``(B, N, 7)`` at the noisy pose vector ``x (B, N, 7)`` and steps
+        ``n (B,)``, from the image tokens ``tok = net.frame_tokens(feats)`` ``(B, N, d_model)`` (computed once per
         sample and reused over the time repeats, the T steps and the hypotheses)."""
         t = n.to(x.dtype) / self.num_steps
         return self.net.forward_tokens(tok, x, t)["eps"].to(x.dtype)
