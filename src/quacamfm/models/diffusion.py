@@ -81,8 +81,9 @@ class DiffusionModel(TrunkPoseModel):
 
     def denoise(self, tok: torch.Tensor, x: torch.Tensor, n: torch.Tensor) -> torch.Tensor:
         """Predicted noise ``(B, N, 7)`` at the noisy pose vector ``x (B, N, 7)`` and steps
-        ``n (B,)``, from the image tokens ``tok = net.frame_tokens(feats)`` ``(B, N, d_model)`` (computed once per
-        sample and reused over the time repeats, the T steps and the hypotheses)."""
+        ``n (B,)``, from the image tokens ``tok = net.frame_tokens(feats)`` ``(B, N, d_model)``
+        (computed once per sample and reused over the time repeats, the T steps and the
+        hypotheses)."""
         t = n.to(x.dtype) / self.num_steps
         return self.net.forward_tokens(tok, x, t)["eps"].to(x.dtype)
 
