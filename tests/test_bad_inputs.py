@@ -222,6 +222,7 @@ class Case:
     check: Callable[[World, Path, str], None] | None = None  # more assertions after the run
     unprivileged: bool = False         # run as an ordinary user (read-only folders)
     absent: tuple[str, ...] = field(default=())  # paths under t that must not exist afterwards
+    xfail: str | None = None           # a known gap, owned elsewhere (strict: alerts when fixed)
 
 
 def S(w: World) -> str:
@@ -717,6 +718,19 @@ DEMO = [
          lambda w, t: _demo("--out", f"{t}/ph", "--photos", f"{t}/ph", "--checkpoint",
                             str(w.run), "--overwrite"), 2, ("{t}/ph", "is an input"),
          setup=lambda w, t: copy(w.photos, t / "ph")),
+    Case("loss5-demo-overwrite-keeps-foreign-files",
+         lambda w, t: _demo("--out", f"{t}/out", "--overwrite", "--checkpoint", str(w.run),
+                            "--sequences", "1", "--frames", "3", "--steps", "1"), 0,
+         ("{t}/out",), out="out", setup=lambda w, t: _foreign(t), check=_kept(),
+         xfail="demo.py (being refactored by the lead) still replaces OUT wholesale "
+               "(utils.atomic_dir); use quacamfm.outputs.staged_output"),
+    Case("loss2-demo-again-keeps-files-added-to-an-earlier-demo",
+         lambda w, t: _demo("--out", f"{t}/out", "--checkpoint", str(w.run),
+                            "--sequences", "1", "--frames", "3", "--steps", "1"), 0,
+         ("{t}/out",), out="out", check=_kept(),
+         setup=lambda w, t: (_foreign(t), (t / "out" / "summary.json").write_text("{}")),
+         xfail="demo.py (being refactored by the lead) still replaces an earlier demo "
+               "wholesale (utils.atomic_dir); use quacamfm.outputs.staged_output"),
     Case("demo-photos-with-tiny-checkpoint",
          lambda w, t: _demo("--out", f"{t}/d", "--photos", str(w.photos), "--checkpoint",
                             str(w.run), "--steps", "2"), 0, ("{t}/d/viewer.html",), out="d"),
@@ -743,7 +757,9 @@ def _run(argv: list[str], capsys) -> tuple[int, str, str]:
     return code, cap.out + "\n" + warned, cap.err
 
 
-@pytest.mark.parametrize("case", CASES, ids=[c.id for c in CASES])
+@pytest.mark.parametrize("case", [
+    pytest.param(c, marks=pytest.mark.xfail(reason=c.xfail, strict=True)) if c.xfail else c
+    for c in CASES], ids=[c.id for c in CASES])
 def test_bad_input(case: Case, world: World, tmp_path: Path, capsys):
     t = tmp_path
     if case.setup is not None:

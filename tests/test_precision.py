@@ -142,3 +142,25 @@ def test_optimizer_is_fused_for_cpu_float_parameters():
     opt = build_optimizer(_model("quacamfm"), cfg)
     assert opt.defaults["fused"] is True
     assert [g["weight_decay"] for g in opt.param_groups] == [cfg.optim.weight_decay, 0.0]
+
+
+def test_auto_precision_takes_bf16_only_with_native_cpu_support(tmp_path):
+    from quacamfm.training.trainer import cpu_has_native_bf16, resolve_amp
+
+    flags = "fpu vme sse sse2 avx2 avx512f"
+    plain = tmp_path / "plain"
+    plain.write_text(f"processor\t: 0\nflags\t\t: {flags}\n\nprocessor\t: 1\nflags\t\t: {flags}\n")
+    amx = tmp_path / "amx"
+    amx.write_text(f"processor\t: 0\nflags\t\t: {flags} amx_bf16 amx_tile\n")
+    avx = tmp_path / "avx"
+    avx.write_text(f"processor\t: 0\nflags\t\t: {flags} avx512_bf16\n")
+    assert not cpu_has_native_bf16(plain)
+    assert cpu_has_native_bf16(amx) and cpu_has_native_bf16(avx)
+    dtype, said = resolve_amp("auto", "cpu")
+    assert (dtype is torch.bfloat16) == cpu_has_native_bf16()  # this machine's /proc/cpuinfo
+    assert "optim.amp=auto" in said and ("bf16" if dtype is not None else "float32") in said
+    # explicit values keep their meaning
+    assert resolve_amp("bf16", "cpu")[0] is torch.bfloat16
+    assert resolve_amp("none", "cpu")[0] is None
+    assert get_preset("cpu").optim.amp == "auto"
+    assert apply_overrides(get_preset("tiny"), ["optim.amp=auto"]).optim.amp == "auto"

@@ -57,13 +57,22 @@ def main(argv: list[str] | None = None) -> int:
     except (ValueError, OSError, RuntimeError) as exc:  # user-facing errors
         if getattr(args, "debug", False):
             raise
+        _close_progress_bars()
         print(f"quacamfm {args.command}: error: {_message(exc)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         if getattr(args, "debug", False):
             raise
+        _close_progress_bars()
         print(f"quacamfm {args.command}: interrupted", file=sys.stderr)
         return 130
+
+
+def _close_progress_bars() -> None:
+    """Finish the progress bars a failed command left open, so the error gets its own line."""
+    tqdm = sys.modules.get("tqdm")
+    for bar in list(getattr(getattr(tqdm, "tqdm", None), "_instances", ()) or ()):
+        bar.close()
 
 
 def _message(exc: BaseException) -> str:

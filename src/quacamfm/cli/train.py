@@ -187,6 +187,8 @@ def run(args: argparse.Namespace) -> int:
     from quacamfm.training.distributed import cleanup_distributed
     from quacamfm.training.trainer import Trainer
 
+    if args.steps is not None and args.steps < 1:
+        raise ValueError(f"--steps must be >= 1, got {args.steps}")
     _check_out(args)
     cfg = resolve_config(args)
     if cfg.device == "cpu" or (cfg.device == "auto" and not torch.cuda.is_available()):

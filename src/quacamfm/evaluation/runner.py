@@ -221,10 +221,14 @@ def parse_frames(frames: int | str | Sequence[int]) -> list[int]:
         try:
             if ":" in s:
                 lo, hi = (int(v) for v in s.split(":"))
+                if lo > hi:
+                    raise ValueError(f"frame range A:B needs A <= B, got {frames!r}")
                 out = list(range(lo, hi + 1))
             else:
                 out = [int(v) for v in s.split(",") if v.strip()]
-        except ValueError:
+        except ValueError as exc:
+            if "A <= B" in str(exc):
+                raise
             raise ValueError(f"frames must be N, A:B or N1,N2,..., got {frames!r}") from None
     else:
         out = [int(v) for v in frames]

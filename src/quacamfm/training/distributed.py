@@ -45,7 +45,13 @@ def resolve_device(name: str, local_rank: int = 0) -> torch.device:
         if not torch.cuda.is_available():
             raise ValueError("device 'cuda' requested but CUDA is not available")
         return torch.device("cuda", local_rank)
-    return torch.device(name)
+    dev = torch.device(name)
+    if dev.type == "cuda" and not torch.cuda.is_available():
+        raise ValueError(f"device {name!r} (--device) requested but CUDA is not available")
+    if dev.type == "cuda" and dev.index is not None and dev.index >= torch.cuda.device_count():
+        raise ValueError(f"device {name!r} (--device): this machine has "
+                         f"{torch.cuda.device_count()} CUDA device(s)")
+    return dev
 
 
 def _env_int(name: str, default: int) -> int:
