@@ -145,9 +145,13 @@ def run_demo(
 
 
 def _owned(out: Path) -> list[str] | None:
-    """Files an earlier demo in ``out`` wrote (its ``summary.json`` manifest), else None."""
-    try:
-        written = read_json(out / "summary.json").get("written") if out.is_dir() else None
-    except (ValueError, FileNotFoundError, AttributeError):
+    """Files an earlier demo in ``out`` wrote (its ``summary.json`` manifest; a demo written
+    before the manifest owns its ``summary.json`` only); None when ``out`` holds no demo."""
+    if not (out / "summary.json").is_file():
         return None
-    return [str(f) for f in written] if isinstance(written, list) else None
+    try:
+        summary = read_json(out / "summary.json")
+    except ValueError:
+        return None
+    written = summary.get("written") if isinstance(summary, dict) else None
+    return [str(f) for f in written] if isinstance(written, list) else ["summary.json"]

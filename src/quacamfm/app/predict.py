@@ -255,16 +255,16 @@ def predict_folder(
     _check_options(hypotheses, steps, solver, aggregate, device)
     k = int(hypotheses)
     probe = PhotoFolder(photos, image_size=1, max_side=max_side, focal_guess=focal_guess)
-    specs, default_ck = method_specs(methods, checkpoint, k, aggregate)
-    labels = [parse_method_spec(s)[0] for s in specs]
-    if len(set(labels)) != len(labels):
-        raise ValueError(f"each method may be given once, got {labels}")
-
-    inputs = [probe.folder, probe.gt_source, photos]
-    inputs += [c for s in specs for c in spec_checkpoints(s, default_ck)]
+    ck = Path(checkpoint) if checkpoint is not None else default_checkpoint()
+    inputs = [probe.folder, probe.gt_source, photos, ck]
+    inputs += [c for s in methods or [] for c in spec_checkpoints(s, ck)]
     owned = owned_files(out) if out.is_dir() else None
     check_output_dir(out, inputs=inputs, owned=owned, names=_EXPORT_FILES, overwrite=overwrite,
                      what="`quacamfm predict` export")  # before any work
+    specs, default_ck = method_specs(methods, ck, k, aggregate)
+    labels = [parse_method_spec(s)[0] for s in specs]
+    if len(set(labels)) != len(labels):
+        raise ValueError(f"each method may be given once, got {labels}")
 
     bar = tqdm(total=len(specs) * 2 + 2, desc="predict", unit="stage", disable=not progress)
     preds = []

@@ -31,9 +31,15 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 def run(args: argparse.Namespace) -> int:
     import json
 
+    from quacamfm.data.datasets import parse_dataset_spec
     from quacamfm.evaluation.uncertainty import spread_error_study
+    from quacamfm.outputs import check_output_file
     from quacamfm.utils import atomic_write_text
 
+    if args.json:  # checked before the work: never over an input, a folder or a foreign file
+        check_output_file(args.json, inputs=[parse_dataset_spec(args.data).root],
+                          replaceable=_is_spread_result(args.json), flag="--json",
+                          overwrite_flag=None, example="spread.json")
     res = spread_error_study(args.method, args.data, args.frames, args.hypotheses, args.seed,
                              args.steps, args.max_sequences, args.device)
     text = json.dumps(res, indent=2)
@@ -41,3 +47,15 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         atomic_write_text(args.json, text + "\n")
     return 0
+
+
+def _is_spread_result(path: str) -> bool:
+    """Whether ``path`` is an earlier ``quacamfm spread --json`` result (which may be replaced)."""
+    import json
+
+    try:
+        with open(path, encoding="utf-8") as f:
+            obj = json.load(f)
+    except (OSError, ValueError):
+        return False
+    return isinstance(obj, dict) and {"overall", "per_category", "first_vs_medoid"} <= set(obj)

@@ -43,7 +43,8 @@ def spread_error_study(
     are included (their relative rotations are as uncertain as any other's). Returns
     ``{"overall", "per_category", "symmetric", "first_vs_medoid", ...}``."""
     if num_hypotheses < 2:
-        raise ValueError(f"the spread needs num_hypotheses >= 2, got {num_hypotheses}")
+        raise ValueError(f"--hypotheses: the spread needs K >= 2 hypotheses, got "
+                         f"{num_hypotheses}")
     pred = build_predictor(method, device=device, steps=steps)
     ds = build_dataset(dataset, "test", num_frames, image_size=pred.image_size or 224,
                        load_images=pred.needs_images, seed=seed)

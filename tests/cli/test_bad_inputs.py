@@ -722,19 +722,45 @@ DEMO = [
     Case("loss5-demo-overwrite-keeps-foreign-files",
          lambda w, t: _demo("--out", f"{t}/out", "--overwrite", "--checkpoint", str(w.run),
                             "--sequences", "1", "--frames", "3", "--steps", "1"), 0,
-         ("{t}/out",), out="out", setup=lambda w, t: _foreign(t), check=_kept(),
-         xfail="demo.py (being refactored by the lead) still replaces OUT wholesale "
-               "(utils.atomic_dir); use quacamfm.outputs.staged_output"),
+         ("{t}/out",), out="out", setup=lambda w, t: _foreign(t), check=_kept()),
     Case("loss2-demo-again-keeps-files-added-to-an-earlier-demo",
          lambda w, t: _demo("--out", f"{t}/out", "--checkpoint", str(w.run),
                             "--sequences", "1", "--frames", "3", "--steps", "1"), 0,
          ("{t}/out",), out="out", check=_kept(),
-         setup=lambda w, t: (_foreign(t), (t / "out" / "summary.json").write_text("{}")),
-         xfail="demo.py (being refactored by the lead) still replaces an earlier demo "
-               "wholesale (utils.atomic_dir); use quacamfm.outputs.staged_output"),
+         setup=lambda w, t: (_foreign(t), (t / "out" / "summary.json").write_text("{}"))),
     Case("demo-photos-with-tiny-checkpoint",
          lambda w, t: _demo("--out", f"{t}/d", "--photos", str(w.photos), "--checkpoint",
                             str(w.run), "--steps", "2"), 0, ("{t}/d/viewer.html",), out="d"),
+]
+
+def _spread(w: World, *extra: str) -> list[str]:
+    return ["spread", "--method", "random", "--data", f"synthetic:{w.synth}:all", "--frames", "3",
+            "--max-sequences", "1", *extra]
+
+
+SPREAD = [
+    Case("spread-one-hypothesis", lambda w, t: _spread(w, "--hypotheses", "1"), 2,
+         ("--hypotheses", ">= 2")),
+    Case("spread-unknown-method",
+         lambda w, t: ["spread", "--method", "bogus", "--data", f"synthetic:{w.synth}"], 2,
+         ("bogus", "quacamfm methods")),
+    Case("spread-missing-dataset",
+         lambda w, t: ["spread", "--method", "random", "--data", f"synthetic:{t}/nope"], 2,
+         ("{t}/nope",)),
+    Case("spread-json-is-a-folder-checked-first",
+         lambda w, t: _spread(w, "--json", f"{t}/d"), 2, ("{t}/d", "is a folder"),
+         setup=lambda w, t: (t / "d").mkdir()),
+    Case("spread-json-input-is-never-replaced",
+         lambda w, t: _spread(w, "--json", f"{w.synth}/synth_meta.json"), 2,
+         ("synth_meta.json",)),
+    Case("spread-random-works", lambda w, t: _spread(w, "--json", f"{t}/s.json"), 0,
+         ("spearman",), out="s.json"),
+]
+
+METHODS = [
+    Case("methods-lists-the-catalog", lambda w, t: ["methods"], 0,
+         ("quacamfm-guided", "consensus:METHOD", "quacamfm[colmap]")),
+    Case("methods-takes-no-argument", lambda w, t: ["methods", "extra"], 2, ("extra",)),
 ]
 
 GLOBAL = [
@@ -743,7 +769,8 @@ GLOBAL = [
          2, ("--nope",), absent=("o",)),
 ]
 
-CASES = SYNTH + CONVERT + SCORE + TRAIN + EXPORT + EVAL + BENCH + PREDICT + DEMO + GLOBAL
+CASES = (SYNTH + CONVERT + SCORE + TRAIN + EXPORT + EVAL + BENCH + PREDICT + DEMO + SPREAD
+         + METHODS + GLOBAL)
 
 
 def _run(argv: list[str], capsys) -> tuple[int, str, str]:
@@ -799,10 +826,11 @@ def test_table_covers_every_command_and_the_data_loss_cases():
 
     assert len(CASES) >= 60 and len({c.id for c in CASES}) == len(CASES)
     groups = {"synth": SYNTH, "convert": CONVERT, "score": SCORE, "train": TRAIN,
-              "export": EXPORT, "eval": EVAL, "bench": BENCH, "predict": PREDICT, "demo": DEMO}
+              "export": EXPORT, "eval": EVAL, "bench": BENCH, "predict": PREDICT, "demo": DEMO,
+              "spread": SPREAD, "methods": METHODS}
     assert set(groups) == set(SUBCOMMANDS)
-    for name, cases in groups.items():
-        assert len(cases) >= 5, name
+    for name, cases in groups.items():  # `methods` takes no input: its two cases suffice
+        assert len(cases) >= (2 if name == "methods" else 5), name
     for k in range(1, 6):
         assert any(c.id.startswith(f"loss{k}-") for c in CASES), k
 
