@@ -52,16 +52,8 @@ __all__ = ["PoseFlowModel"]
 
 
 class PoseFlowModel(PoseModel):
-    """QuacamFM / QuacamFM-lerp velocity model (see the module docstring).
-
-    Args:
-        cfg: the :class:`ModelConfig`.
-        build_backbone: build ``self.backbone`` (needed by :meth:`encode`/:meth:`predict`).
-            ``False`` when training on cached features; ``self.backbone`` is then ``None``.
-        feat_dim: size of the image features. Required only to skip the backbone build
-            cheaply; if ``None`` and ``build_backbone=False`` it is read from a randomly
-            initialised backbone of the configured kind (no weights are loaded).
-    """
+    """QuacamFM / QuacamFM-lerp velocity model (see the module docstring); the arguments are
+    :class:`~quacamfm.models.base.PoseModel`'s."""
 
     def __init__(
         self, cfg: ModelConfig, build_backbone: bool = True, feat_dim: int | None = None

@@ -1,17 +1,9 @@
 """Training checkpoints: atomic writes, RNG state capture, the inference-only export.
 
-A checkpoint (``<run>/checkpoint.pt``, written with :func:`torch.save` to a temporary file in
-the same directory, then ``os.replace``) is a dict::
-
-    {"format": "quacamfm-train", "version": 1, "step": int,
-     "data": {"epoch": int, "batch_in_epoch": int},      # sampler position to resume at
-     "config": TrainConfig.to_dict(),
-     "model": state_dict, "ema": state_dict | None,       # EMA: AveragedModel state
-     "optimizer": ..., "scheduler": ..., "scaler": ... | None,
-     "rng": {"torch", "cuda", "numpy", "python", "flow"}}
-
-The resolved config is also written beside it as ``config.json`` (the run directory's
-config). An exported inference checkpoint (:func:`export_inference_checkpoint`) is one
+A checkpoint (``<run>/checkpoint.pt``, the dict described in :mod:`quacamfm.models.checkpoint`)
+is written with :func:`torch.save` to a temporary file in the same directory, then
+``os.replace``. The resolved config is also written beside it as ``config.json`` (the run
+directory's config). An exported inference checkpoint (:func:`export_inference_checkpoint`) is one
 self-contained file with no ``config.json`` beside it. Loading a run *directory* reads
 ``<dir>/config.json``; a *file*, always the config inside the file (a ``config.json`` lying
 beside a file never overrides it, so two exports in one folder each load with their own
