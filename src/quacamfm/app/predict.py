@@ -275,96 +275,45 @@ def predict_folder(
         bar.update(1)
 
     bar.set_postfix_str("photos")
-    sizes = [p.image_size for p in preds if p.image_size is not None]
-    items: dict[int, dict] = {}
-    folders: dict[int, PhotoFolder] = {}
-    for size in sizes or [224]:
-        if size not in items:
-            folders[size] = PhotoFolder(photos, image_size=size, max_side=max(max_side, size),
-                                        focal_guess=focal_guess, allow_partial_gt=True)
-            items[size] = folders[size][0]
-    size0 = (sizes or [224])[0]
+    items = _Items(photos, [p.image_size for p in preds if p.image_size is not None], max_side,
+                   focal_guess)
     bar.update(1)
     selection = aggregate if k > 1 else "single"
     runs: list[MethodRun] = []
     for s, pred in zip(specs, preds):
         bar.set_postfix_str(f"run {pred.name}")
-        item = items[pred.image_size if pred.image_size is not None else size0]
-        runs.append(_run(pred, s, item, k, seed, device, selection))
+        runs.append(_run(pred, s, items.item_for(pred), k, seed, device, selection))
         bar.update(1)
 
-    first, folder = items[size0], folders[size0]
-    paths = [Path(p) for p in first["paths"]]
-    all_names = [p.name for p in paths]
+    photos_ = items.photos()
     main = runs[0]
-    keep = main.posed
-    names = [nm for nm, ok in zip(all_names, keep.tolist()) if ok]
-    paths = [p for p, ok in zip(paths, keep.tolist()) if ok]
-    ohw = first["original_hw"].to(torch.float64)
-    focal, principal = crop_to_original_intrinsics(
-        first["focal_px"], first["principal_px"], int(first["images"].shape[-1]), ohw)
-
-    def named_of(run: MethodRun, with_spread: bool = False) -> NamedCameras:
-        m = run.posed
-        cams = Cameras(run.R_export, run.t_export, focal[m], principal[m], ohw[m])
-        unc = run.spread_deg[m] if with_spread and run.spread_deg is not None else None
-        return NamedCameras([nm for nm, ok in zip(all_names, m.tolist()) if ok], cams,
-                            uncertainty_deg=unc)
-
-    named = named_of(main, with_spread=True)
-    gt_named = folder.partial_ground_truth  # ground truth of some photos only: scores those
-    if "R_cam_from_world" in first:
-        gt_named = NamedCameras(all_names, Cameras(
-            torch.as_tensor(first["R_cam_from_world"], dtype=torch.float64),
-            torch.as_tensor(first["t_cam_from_world"], dtype=torch.float64), focal, principal,
-            ohw))
-    score = None
-    if gt_named is not None:
-        score = {"gt_source": str(folder.gt_source), "primary": main.label, "hypotheses": k,
-                 "selection": main.selection,
-                 "methods": {r.label: score_named(named_of(r), gt_named, protocol="both",
-                                                  category="photos") for r in runs}}
-    # the viewer compares the methods that posed every exported camera, on those cameras
-    idx = torch.nonzero(keep)[:, 0]
-    shown = [r for r in runs if bool(r.posed[idx].all())]
-    left_out = [r.label for r in runs if r not in shown]
-    if left_out:
-        warnings.warn(f"the viewer leaves out {left_out}: they did not pose every camera that "
-                      f"{main.label} posed", stacklevel=2)
-    view = [exports.ViewerRun(r.label, r.R_traj[:, idx], r.t_traj[:, idx]) for r in shown]
-
+    named = photos_.named(main, with_spread=True)
+    score = _score(runs, photos_, items.folder, k)
+    view = _viewer_runs(runs)
     bar.set_postfix_str("export")
-    label = _folder_label(folder.folder)
-    notes = [f"{len(names)} of {len(all_names)} photos of {label} posed by {main.label}.",
-             f"K = {k} hypotheses, {steps} {solver} steps; t = 0 is the prior, t = 1 the "
-             f"prediction (camera 0 = {names[0]} = reference)."]
-    if gt_named is not None:
-        if len(gt_named) == len(named):
-            notes.append("Dashed: ground truth after a similarity alignment to the prediction.")
-        for r in runs:
-            pd = score["methods"][r.label].get("posediffusion", {}).get("metrics", {})
-            if pd.get("AUC@30") is not None:
-                notes.append(f"{r.label}: RRA@15 {pd['RRA@15']:.1f}, RTA@15 {pd['RTA@15']:.1f}, "
-                             f"AUC@30 {pd['AUC@30']:.1f}.")
-    facts = _prediction_facts(main, names, k, first, focal_guess)
+    label = _folder_label(items.folder.folder)
+    notes = _notes(runs, named, photos_, label, k, steps, solver, score)
+    facts = _prediction_facts(main, named.names, k, items.first, focal_guess)
+    paths = [p for p, ok in zip(photos_.paths, main.posed.tolist()) if ok]
     with staged_output(out, owned or ()) as tmp:
         files = [exports.write_cameras_json(tmp, named, facts)]
         colmap = exports.write_colmap(tmp, named)
         files += ([colmap] if colmap else []) + [
-            exports.write_transforms(tmp, named, folder.folder, out),
-            exports.write_viewer_page(tmp, named, view, paths, gt_named, named.uncertainty_deg,
+            exports.write_transforms(tmp, named, items.folder.folder, out),
+            exports.write_viewer_page(tmp, named, view, paths, photos_.gt, named.uncertainty_deg,
                                       f"QuacamFM: {label}", notes, thumb_px)]
         if write_figures:
-            files += exports.write_figures(tmp, named, view, gt_named, label)
+            files += exports.write_figures(tmp, named, view, photos_.gt, label)
         if score is not None:
             files.append(exports.write_json(tmp, "score.json", score))
         files.append("prediction.json")
         exports.write_json(tmp, "prediction.json", {
-            "photos": str(folder.folder), "num_photos": len(all_names), "names": names,
-            "not_posed": [nm for nm, ok in zip(all_names, keep.tolist()) if not ok],
+            "photos": str(items.folder.folder), "num_photos": len(photos_.names),
+            "names": named.names,
+            "not_posed": [nm for nm, ok in zip(photos_.names, main.posed.tolist()) if not ok],
             "hypotheses": k, "aggregate": aggregate, "steps": int(steps), "solver": solver,
             "seed": int(seed), "device": str(device),
-            "focal_guessed": bool(first["focal_guessed"]),
+            "focal_guessed": bool(items.first["focal_guessed"]),
             "methods": [{"label": r.label, "spec": r.spec, "checkpoint": r.checkpoint,
                          "selection": r.selection, "time_s": r.time_s, "config": r.config,
                          "num_posed": int(r.posed.sum())} for r in runs],
@@ -373,7 +322,94 @@ def predict_folder(
         })
     bar.update(1)
     bar.close()
-    return PredictResult(out, names, named, runs, score, files, time.perf_counter() - t_start)
+    return PredictResult(out, named.names, named, runs, score, files,
+                         time.perf_counter() - t_start)
+
+
+class _Items:
+    """The folder read once per crop size the methods need (a method without one, e.g. COLMAP,
+    takes the first size: it reads the photos' files)."""
+
+    def __init__(self, photos: Path, sizes: list[int], max_side: int, focal_guess: float):
+        self.sizes = sizes or [224]
+        self.folders: dict[int, PhotoFolder] = {}
+        self.items: dict[int, dict] = {}
+        for size in self.sizes:
+            if size not in self.items:
+                self.folders[size] = PhotoFolder(photos, image_size=size,
+                                                 max_side=max(max_side, size),
+                                                 focal_guess=focal_guess, allow_partial_gt=True)
+                self.items[size] = self.folders[size][0]
+        self.first, self.folder = self.items[self.sizes[0]], self.folders[self.sizes[0]]
+
+    def item_for(self, pred: Predictor) -> dict[str, Any]:
+        return self.items[pred.image_size if pred.image_size is not None else self.sizes[0]]
+
+    def photos(self) -> _Photos:
+        return _Photos(self.first, self.folder)
+
+
+class _Photos:
+    """Names, files, original-size intrinsics and ground truth of the photos (all N)."""
+
+    def __init__(self, item: dict[str, Any], folder: PhotoFolder) -> None:
+        self.paths = [Path(p) for p in item["paths"]]
+        self.names = [p.name for p in self.paths]
+        self.hw = item["original_hw"].to(torch.float64)
+        self.focal, self.principal = crop_to_original_intrinsics(
+            item["focal_px"], item["principal_px"], int(item["images"].shape[-1]), self.hw)
+        self.gt = folder.partial_ground_truth  # ground truth of some photos only: scores those
+        if "R_cam_from_world" in item:
+            self.gt = NamedCameras(self.names, Cameras(
+                torch.as_tensor(item["R_cam_from_world"], dtype=torch.float64),
+                torch.as_tensor(item["t_cam_from_world"], dtype=torch.float64), self.focal,
+                self.principal, self.hw))
+
+    def named(self, run: MethodRun, with_spread: bool = False) -> NamedCameras:
+        """The cameras ``run`` posed, with the photos' intrinsics."""
+        m = run.posed
+        cams = Cameras(run.R_export, run.t_export, self.focal[m], self.principal[m], self.hw[m])
+        unc = run.spread_deg[m] if with_spread and run.spread_deg is not None else None
+        return NamedCameras([nm for nm, ok in zip(self.names, m.tolist()) if ok], cams,
+                            uncertainty_deg=unc)
+
+
+def _score(runs: list[MethodRun], photos: _Photos, folder: PhotoFolder, k: int) -> dict | None:
+    """``score.json``: every method against the ground truth (both protocols), or None."""
+    if photos.gt is None:
+        return None
+    return {"gt_source": str(folder.gt_source), "primary": runs[0].label, "hypotheses": k,
+            "selection": runs[0].selection,
+            "methods": {r.label: score_named(photos.named(r), photos.gt, protocol="both",
+                                             category="photos") for r in runs}}
+
+
+def _viewer_runs(runs: list[MethodRun]) -> list[exports.ViewerRun]:
+    """The methods that posed every camera the first one exported, on those cameras."""
+    idx = torch.nonzero(runs[0].posed)[:, 0]
+    shown = [r for r in runs if bool(r.posed[idx].all())]
+    left_out = [r.label for r in runs if r not in shown]
+    if left_out:
+        warnings.warn(f"the viewer leaves out {left_out}: they did not pose every camera that "
+                      f"{runs[0].label} posed", stacklevel=3)
+    return [exports.ViewerRun(r.label, r.R_traj[:, idx], r.t_traj[:, idx]) for r in shown]
+
+
+def _notes(runs: list[MethodRun], named: NamedCameras, photos: _Photos, label: str, k: int,
+           steps: int, solver: str, score: dict | None) -> list[str]:
+    """The viewer's notes: what was posed, how, and the scores when there is ground truth."""
+    notes = [f"{len(named)} of {len(photos.names)} photos of {label} posed by {runs[0].label}.",
+             f"K = {k} hypotheses, {steps} {solver} steps; t = 0 is the prior, t = 1 the "
+             f"prediction (camera 0 = {named.names[0]} = reference)."]
+    if score is not None:
+        if len(photos.gt) == len(named):
+            notes.append("Dashed: ground truth after a similarity alignment to the prediction.")
+        for r in runs:
+            pd = score["methods"][r.label].get("posediffusion", {}).get("metrics", {})
+            if pd.get("AUC@30") is not None:
+                notes.append(f"{r.label}: RRA@15 {pd['RRA@15']:.1f}, RTA@15 {pd['RTA@15']:.1f}, "
+                             f"AUC@30 {pd['AUC@30']:.1f}.")
+    return notes
 
 
 def _prediction_facts(main: MethodRun, names: list[str], k: int, item: dict,
