@@ -41,6 +41,7 @@ from quacamfm.geometry.canonical import to_reference_frame
 from quacamfm.inference.predictor import Prediction, Predictor
 from quacamfm.io import NamedCameras
 from quacamfm.methods import (
+    CATALOG,
     build_predictor,
     checkpoint_method,
     parse_method_spec,
@@ -148,7 +149,7 @@ def method_specs(methods: list[str] | None, checkpoint: str | Path | None, hypot
         label, name, arg = parse_method_spec(s)
         if "=" not in str(s).split(":", 1)[0]:
             label = name  # the viewer's and the tables' label: the method, not its file
-        if hypotheses > 1 and name not in AGGREGATES:
+        if hypotheses > 1 and not (CATALOG[name].wraps or CATALOG[name].deterministic):
             name = f"{aggregate}:{name}"
         out.append(f"{label}={name}" + (f":{arg}" if arg else ""))
     return out, ck

@@ -325,4 +325,5 @@ COLMAP = MethodSpec(
     build=_build,
     arg="[ROOT]: a CO3D-layout dataset root, to read its original frames",
     extras=(("pycolmap", "colmap"),),
+    deterministic=True,
 )

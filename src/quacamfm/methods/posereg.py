@@ -26,4 +26,5 @@ POSEREG = MethodSpec(
     model=PoseRegModel,
     config={"method": "posereg"},
     checkpoint_of="posereg",
+    deterministic=True,
 )

@@ -75,6 +75,7 @@ ORACLE = MethodSpec(
     description="the ground truth through the pipeline's conversions (scores 100: checks "
                 "the harness)",
     build=lambda ctx: OraclePredictor(ctx.device),
+    deterministic=True,
 )
 
 RANDOM = MethodSpec(

@@ -88,6 +88,8 @@ class MethodSpec:
     extras: tuple[tuple[str, str], ...] = ()
     #: transforms the hypotheses of the method named in its argument
     wraps: bool = False
+    #: its K hypotheses are K copies of one answer (aggregating them changes nothing)
+    deterministic: bool = False
 
     @property
     def learns(self) -> bool:
