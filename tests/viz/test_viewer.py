@@ -3,76 +3,25 @@ the cameras), its similarity alignment of the ground truth, and the PNG figures.
 
 from __future__ import annotations
 
-import math
 import re
-import shutil
-import subprocess
-from pathlib import Path
 
 import numpy as np
 import pytest
 import roma
 import torch
 from PIL import Image
+from scene_helpers import CHROMIUM, canvas_pixels, chromium_run, flow, intrinsics, orbit, thumbs
 
 from quacamfm.viz.figures import frustum_lines, plot_frustums, plot_trajectory
 from quacamfm.viz.viewer import (
     align_to_prediction,
     camera_colors,
     render_viewer_html,
-    thumbnail_data_uri,
     viewer_data,
     write_viewer,
 )
 
 torch.set_num_threads(1)
-CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
-
-
-def orbit(n: int, radius: float = 3.0) -> tuple[torch.Tensor, torch.Tensor]:
-    """n cameras on a circle above the origin (+Y down), looking at it; OpenCV cam_from_world."""
-    Rs, ts = [], []
-    for i in range(n):
-        a = 2 * math.pi * i / n
-        C = torch.tensor([radius * math.sin(a), -1.0, -radius * math.cos(a)],
-                         dtype=torch.float64)
-        z = -C / C.norm()
-        x = torch.linalg.cross(torch.tensor([0.0, 1.0, 0.0], dtype=torch.float64), z)
-        x = x / x.norm()
-        y = torch.linalg.cross(z, x)
-        R = torch.stack([x, y, z])
-        Rs.append(R)
-        ts.append(-R @ C)
-    return torch.stack(Rs), torch.stack(ts)
-
-
-def flow(n: int, steps: int = 10, seed: int = 0):
-    """A trajectory from random poses (t = 0) to the orbit (t = 1), geodesic in rotation."""
-    R1, t1 = orbit(n)
-    g = torch.Generator().manual_seed(seed)
-    R0 = roma.rotvec_to_rotmat(torch.randn(n, 3, generator=g, dtype=torch.float64))
-    t0 = 2 * torch.randn(n, 3, generator=g, dtype=torch.float64)
-    w = roma.rotmat_to_rotvec(R0.transpose(-1, -2) @ R1)
-    s = torch.linspace(0, 1, steps + 1, dtype=torch.float64)
-    R = torch.stack([R0 @ roma.rotvec_to_rotmat(w * float(v)) for v in s])
-    t = torch.stack([t0 * (1 - v) + t1 * v for v in s])
-    return R, t
-
-
-def intrinsics(n: int):
-    return (torch.full((n, 2), 90.0), torch.tensor([[48.0, 36.0]] * n),
-            torch.tensor([[72.0, 96.0]] * n))
-
-
-def thumbs(n: int) -> list[str]:
-    out = []
-    for i in range(n):
-        arr = np.zeros((72, 96, 3), np.uint8)
-        arr[..., 0] = 30 * i
-        arr[:36, :, 1] = 220
-        arr[:, :48, 2] = 255
-        out.append(thumbnail_data_uri(Image.fromarray(arr)))
-    return out
 
 
 def test_align_to_prediction_recovers_a_similarity():
@@ -118,22 +67,6 @@ def test_page_is_self_contained_and_validates_input():
         viewer_data(["a", "b"], {"m": {"R": R, "t": t}}, f[:2], p[:2], hw[:2])
 
 
-def _chromium(args: list[str], tmp: Path, url: str, timeout: int = 60) -> str:
-    cmd = [CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
-           "--no-first-run", "--disable-background-networking", "--disable-component-update",
-           "--disable-sync", "--hide-scrollbars", f"--user-data-dir={tmp}",
-           "--virtual-time-budget=4000", *args, url]
-    r = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
-    if r.returncode != 0:
-        raise AssertionError(f"chromium failed ({r.returncode}): {r.stderr[-2000:]}")
-    return r.stdout
-
-
-def _canvas_pixels(png: Path) -> np.ndarray:
-    img = np.asarray(Image.open(png).convert("RGB")).astype(np.int16)
-    return img[80:420, 10:490]  # inside the first view's canvas (window 1000 x 700)
-
-
 @pytest.mark.skipif(CHROMIUM is None, reason="chromium is not installed "
                     "(apt-get install -y chromium)")
 def test_viewer_in_headless_chromium(tmp_path):
@@ -144,7 +77,7 @@ def test_viewer_in_headless_chromium(tmp_path):
                         {"QuacamFM": {"R": R, "t": t}, "QuacamFM-lerp": {"R": R, "t": 0.8 * t}},
                         f, p, hw, thumbs(n), gt=orbit(n), uncertainty_deg=torch.rand(n))
     url = page.resolve().as_uri()
-    dom = _chromium(["--dump-dom"], tmp_path / "ud0", url + "#t=1")
+    dom = chromium_run(["--dump-dom"], tmp_path / "ud0", url + "#t=1")
     body = re.search(r"<body[^>]*>", dom).group(0)
     assert 'data-status="ok"' in body, body
     assert 'data-drawn="6,6"' in body, body  # every frustum of both methods drawn
@@ -152,9 +85,9 @@ def test_viewer_in_headless_chromium(tmp_path):
     shots = {}
     for tv in ("0", "1"):
         shot = tmp_path / f"t{tv}.png"
-        _chromium(["--window-size=1000,700", f"--screenshot={shot}"], tmp_path / f"ud{tv}s",
+        chromium_run(["--window-size=1000,700", f"--screenshot={shot}"], tmp_path / f"ud{tv}s",
                   url + f"#t={tv}")
-        shots[tv] = _canvas_pixels(shot)
+        shots[tv] = canvas_pixels(shot)
     for tv, img in shots.items():
         ink = (np.abs(img - 255).sum(-1) > 60).mean()
         assert ink > 0.01, f"canvas nearly blank at t={tv} ({ink:.4f} of pixels drawn)"
@@ -165,7 +98,7 @@ def test_viewer_in_headless_chromium(tmp_path):
     bad[2] = "data:image/jpeg;base64,AAAA"
     page2 = write_viewer(tmp_path / "bad.html", [f"img{i}.jpg" for i in range(n)],
                          {"QuacamFM": {"R": R, "t": t}}, f, p, hw, bad)
-    dom = _chromium(["--dump-dom"], tmp_path / "ud2", page2.resolve().as_uri())
+    dom = chromium_run(["--dump-dom"], tmp_path / "ud2", page2.resolve().as_uri())
     body = re.search(r"<body[^>]*>", dom).group(0)
     assert 'data-status="error: cannot decode the thumbnail of img2.jpg"' in body, body
 

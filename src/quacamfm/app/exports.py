@@ -90,13 +90,14 @@ def write_viewer_page(tmp: Path, named: NamedCameras, runs: list[ViewerRun], pat
                       gt: NamedCameras | None, uncertainty_deg: torch.Tensor | None,
                       title: str, notes: list[str], thumb_px: int = 96) -> str:
     """``viewer.html``: every run's path on the exported cameras' intrinsics, the ground truth
-    (dashed, aligned) when it covers every camera."""
+    (dashed, aligned) when it covers every camera, each camera's provenance and confidence
+    facts when ``named.info`` has them (:mod:`quacamfm.viz.camera_info`)."""
     cams = named.cameras
     thumbs = [thumbnail_data_uri(p, thumb_px) for p in paths]
     write_viewer(tmp / "viewer.html", named.names, {r.label: r.thinned() for r in runs},
                  cams.focal_px, cams.principal_px, cams.image_hw, thumbs,
                  gt=_gt_pose(gt, named), uncertainty_deg=uncertainty_deg, title=title,
-                 notes=notes)
+                 notes=notes, cameras_info=named.info)
     return "viewer.html"
 
 

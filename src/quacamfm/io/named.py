@@ -6,6 +6,7 @@ OpenCV axes, column vectors; quaternions, where used, are XYZW (scalar last).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -14,7 +15,7 @@ import torch
 
 from quacamfm.geometry.cameras import Cameras
 
-__all__ = ["NamedCameras", "validate_named", "validated", "cameras_from_arrays"]
+__all__ = ["NamedCameras", "validate_named", "validated", "cameras_from_arrays", "plain_info"]
 
 
 @dataclass
@@ -28,12 +29,16 @@ class NamedCameras:
         uncertainty_deg: optional ``(N,)`` per-camera rotation uncertainty in degrees (NaN where
             unknown); only the project's JSON format stores it.
         meta: free-form facts read from the file (e.g. the RealEstate10K video URL).
+        info: optional per-camera facts, one dict per camera in the order of ``names`` (e.g.
+            ``{"provenance": "geometry", "inliers": 412, "reproj_px": 0.8}``), made plain JSON
+            by :func:`plain_info`; only the project's JSON format stores it.
     """
 
     names: list[str]
     cameras: Cameras
     uncertainty_deg: torch.Tensor | None = None
     meta: dict = field(default_factory=dict)
+    info: list[dict] | None = None
 
     def __post_init__(self) -> None:
         self.names = [str(n) for n in self.names]
@@ -58,6 +63,8 @@ class NamedCameras:
                     f"NamedCameras.uncertainty_deg has shape {tuple(self.uncertainty_deg.shape)}, "
                     f"expected ({len(self.names)},)"
                 )
+        if self.info is not None:
+            self.info = plain_info(self.info, self.names, "NamedCameras.info")
 
     def __len__(self) -> int:
         return len(self.names)
@@ -73,8 +80,49 @@ class NamedCameras:
         """The cameras of ``names``, in that order."""
         idx = [self.index_of(n) for n in names]
         unc = None if self.uncertainty_deg is None else self.uncertainty_deg[idx]
+        info = None if self.info is None else [dict(self.info[i]) for i in idx]
         return NamedCameras(list(names), self.cameras[torch.tensor(idx, dtype=torch.long)], unc,
-                            dict(self.meta))
+                            dict(self.meta), info)
+
+
+def _plain(value, where: str):
+    """``value`` as plain JSON (numpy / torch scalars unwrapped, NaN -> None)."""
+    if hasattr(value, "tolist") and not isinstance(value, (list, tuple, dict, str)):
+        value = value.tolist()  # numpy / torch scalar or array
+    if value is None or isinstance(value, (bool, int, str)):
+        return value
+    if isinstance(value, float):
+        if math.isinf(value):
+            raise ValueError(f"{where}: infinite value")
+        return None if math.isnan(value) else value
+    if isinstance(value, (list, tuple)):
+        return [_plain(v, f"{where}[{k}]") for k, v in enumerate(value)]
+    if isinstance(value, dict):
+        return {_key(k, where): _plain(v, f"{where}[{k!r}]") for k, v in value.items()}
+    raise ValueError(f"{where}: {type(value).__name__} {value!r} is not a JSON value")
+
+
+def _key(k, where: str) -> str:
+    if not isinstance(k, str):
+        raise ValueError(f"{where}: key {k!r} is not a string")
+    return k
+
+
+def plain_info(info, names: list[str], source: str | Path) -> list[dict]:
+    """Per-camera fact dicts as plain JSON: one dict per name, string keys, values numbers,
+    strings, booleans, None (NaN becomes None: unknown), lists or dicts of those. Raises
+    ``ValueError`` naming ``source`` and the image at fault."""
+    if not isinstance(info, (list, tuple)) or len(info) != len(names):
+        got = f"{len(info)} entries" if isinstance(info, (list, tuple)) else type(info).__name__
+        raise ValueError(f"{source}: per-camera info must be a list of {len(names)} dicts "
+                         f"(one per camera), got {got}")
+    out = []
+    for name, d in zip(names, info):
+        if not isinstance(d, dict):
+            raise ValueError(f"{source}: image {name!r}: info must be a dict, got "
+                             f"{type(d).__name__} {d!r}")
+        out.append(_plain(d, f"{source}: image {name!r}: info"))
+    return out
 
 
 def cameras_from_arrays(R, t, focal, principal, image_hw) -> Cameras:
@@ -126,4 +174,5 @@ def validated(named: NamedCameras, source: str | Path, tol: float = 1e-4) -> Nam
     c = named.cameras
     R = roma.special_procrustes(c.R_cam_from_world.to(torch.float64))
     cams = Cameras(R, c.t_cam_from_world, c.focal_px, c.principal_px, c.image_hw)
-    return NamedCameras(list(named.names), cams, named.uncertainty_deg, dict(named.meta))
+    return NamedCameras(list(named.names), cams, named.uncertainty_deg, dict(named.meta),
+                        named.info)

@@ -6,7 +6,9 @@ Layout::
      "conventions": {...words and keys stating the conventions...},
      "cameras": [{"name", "R_cam_from_world" (3x3), "t_cam_from_world" (3),
                   "q_cam_from_world_xyzw" (4, XYZW, scalar last), "focal_px" (fx, fy),
-                  "principal_px" (cx, cy), "image_hw" (H, W), optional "uncertainty_deg"}]}
+                  "principal_px" (cx, cy), "image_hw" (H, W), optional "uncertainty_deg",
+                  optional "info" (the camera's facts, e.g. {"provenance": "geometry",
+                  "inliers": 412, "reproj_px": 0.8}; see ``NamedCameras.info``)}]}
 
 ``R_cam_from_world`` is the reference when present; the quaternion must agree with it.
 """
@@ -75,7 +77,7 @@ def read_quacamfm_json(path: str | Path) -> NamedCameras:
     entries = data.get("cameras")
     if not isinstance(entries, list) or not entries:
         raise ValueError(f"{path}: 'cameras' must be a non-empty list")
-    names, Rs, ts, fs, ps, hws, unc = [], [], [], [], [], [], []
+    names, Rs, ts, fs, ps, hws, unc, info = [], [], [], [], [], [], [], []
     for i, cam in enumerate(entries):
         if not isinstance(cam, dict) or "name" not in cam:
             raise ValueError(f"{path}: cameras[{i}] must be an object with a 'name'")
@@ -105,6 +107,9 @@ def read_quacamfm_json(path: str | Path) -> NamedCameras:
         hws.append(_vec(cam, "image_hw", (2,), where))
         u = cam.get("uncertainty_deg")
         unc.append(float("nan") if u is None else float(u))
+        if "info" in cam and not isinstance(cam["info"], dict):
+            raise ValueError(f"{where}: 'info' must be an object, got {cam['info']!r}")
+        info.append(cam.get("info", {}))
     has_unc = any(not math.isnan(u) for u in unc)
     named = NamedCameras(
         names,
@@ -112,6 +117,7 @@ def read_quacamfm_json(path: str | Path) -> NamedCameras:
                             torch.stack(hws)),
         uncertainty_deg=torch.tensor(unc, dtype=torch.float64) if has_unc else None,
         meta={"source_format": "json"},
+        info=info if any("info" in cam for cam in entries) else None,
     )
     return validated(named, path)
 
@@ -137,6 +143,8 @@ def write_quacamfm_json(path: str | Path, named: NamedCameras,
         }
         if named.uncertainty_deg is not None and not math.isnan(named.uncertainty_deg[i]):
             entry["uncertainty_deg"] = float(named.uncertainty_deg[i])
+        if named.info is not None:
+            entry["info"] = named.info[i]
         out.append(entry)
     atomic_write_json(path, {"format": FORMAT_NAME, "version": FORMAT_VERSION,
                              "conventions": CONVENTIONS, **(facts or {}), "cameras": out})

@@ -7,7 +7,10 @@ the border of its photo in the thumbnail strip; ground truth, when known, is dra
 similarity alignment to the prediction; mouse drag orbits, the wheel zooms; a time slider and a
 play button animate the recorded flow from t = 0 to t = 1. When several methods are given
 (e.g. QuacamFM, QuacamFM-lerp, diffusion), each gets its own view side by side (small
-multiples) sharing the orbit and the time.
+multiples) sharing the orbit and the time. With per-camera facts (``cameras_info``, see
+:mod:`quacamfm.viz.camera_info`) a camera placed by the flow is drawn dotted with a hollow
+marker at its centre, one registered by geometry solid with a filled marker; each camera's facts
+are listed in the strip and in a tooltip when the pointer is over its frustum.
 
 Poses are ``cam_from_world`` in OpenCV axes (+X right, +Y down, +Z forward), column vectors.
 The page reads ``#t=0..1&yaw=&pitch=&zoom=&gt=0|1&photos=0|1&trail=0|1`` from the URL hash, and
@@ -32,6 +35,8 @@ from quacamfm.geometry.alignment import umeyama
 from quacamfm.geometry.cameras import camera_centres
 from quacamfm.io.images import load_rgb
 from quacamfm.utils import atomic_write_text
+
+from .camera_info import GLOSSARY, camera_info_payload
 
 __all__ = [
     "camera_colors",
@@ -122,6 +127,7 @@ def viewer_data(
     uncertainty_deg: Any | None = None,
     title: str = "QuacamFM cameras",
     notes: list[str] | None = None,
+    cameras_info: list[dict] | None = None,
 ) -> dict[str, Any]:
     """The JSON payload of the page.
 
@@ -139,6 +145,11 @@ def viewer_data(
             method's prediction by :func:`align_to_prediction` (``methods[k]["gt"]``; the
             top-level ``"gt"`` is the first method's).
         uncertainty_deg: optional ``(N,)`` per-camera uncertainty shown in the strip.
+        cameras_info: optional N dicts of per-camera provenance and confidence facts (keys of
+            :mod:`quacamfm.viz.camera_info`: ``provenance`` ``"geometry"`` | ``"flow"``,
+            ``inliers``, ``matches``, ``reproj_px``, ``spread_deg``, others shown as they are);
+            each camera of the payload then has ``"info": {"prov", "facts"}`` and the payload
+            a ``"glossary"`` of the words used.
     """
     n = len(names)
     if n < 1:
@@ -195,6 +206,7 @@ def viewer_data(
     view_from = C_f[0] if n == 1 or float((C_f[0] - target).norm()) > 1e-6 * radius else (
         target + torch.tensor([0.0, 0.0, -radius], dtype=torch.float64))
     unc = None if uncertainty_deg is None else _f64(uncertainty_deg)
+    info = camera_info_payload(cameras_info, [str(nm) for nm in names])
     cams = []
     colors = camera_colors(n)
     for i, name in enumerate(names):
@@ -203,6 +215,8 @@ def viewer_data(
                      "thumb": thumbnails[i] if thumbnails is not None else None,
                      "hw": _r(hw[i]), "focal": _r(focal[i]), "principal": _r(principal[i]),
                      "unc": u})
+        if info is not None:
+            cams[-1]["info"] = info[i]
     return {
         "title": str(title),
         "notes": list(notes or []),
@@ -214,6 +228,7 @@ def viewer_data(
         "view_from": _r(view_from),
         "radius": radius,
         "frustum_depth": 0.3 * radius / max(1.0, math.sqrt(n) / 2.0),
+        **({"glossary": GLOSSARY} if info is not None else {}),
     }
 
 

@@ -125,22 +125,34 @@
     ctx.drawImage(img, 0, 0);
     ctx.restore();
   }
+  function drawMarker(ctx, p, prov, color) { // provenance at the centre: filled / hollow disc
+    ctx.setLineDash([]);
+    ctx.beginPath();
+    ctx.arc(p[0], p[1], 4.2, 0, 2 * Math.PI);
+    ctx.fillStyle = prov === "geometry" ? color : "#ffffff";
+    ctx.fill();
+    ctx.lineWidth = 1.8;
+    ctx.strokeStyle = color;
+    ctx.stroke();
+  }
+  // draws camera i; returns its projected centre and image-plane centre (null if not drawn)
   function drawFrustum(ctx, V, i, R, C, dashed, photo, base) {
     const cam = D.cameras[i];
+    const prov = !dashed && cam.info ? cam.info.prov : null;
     const apex = project(V, C);
     const cs = frustumCorners(cam, R, C).map((P) => project(V, P));
-    if (!apex || cs.some((p) => !p)) return false;
+    if (!apex || cs.some((p) => !p)) return null;
     const img = images[i];
     if (photo && img) {
       const w = img.naturalWidth, h = img.naturalHeight;
-      ctx.globalAlpha = 0.92;
+      ctx.globalAlpha = prov === "flow" ? 0.55 : 0.92;
       drawTriangle(ctx, img, [[0, 0], [w, 0], [0, h]], [cs[0], cs[1], cs[3]], base);
       drawTriangle(ctx, img, [[w, 0], [w, h], [0, h]], [cs[1], cs[2], cs[3]], base);
       ctx.globalAlpha = 1;
     }
     ctx.strokeStyle = cam.color;
     ctx.lineWidth = dashed ? 1.4 : 2;
-    ctx.setLineDash(dashed ? [5, 4] : []);
+    ctx.setLineDash(dashed ? [5, 4] : prov === "flow" ? [2, 3] : []);
     ctx.beginPath();
     for (const p of cs) { ctx.moveTo(apex[0], apex[1]); ctx.lineTo(p[0], p[1]); }
     ctx.moveTo(cs[0][0], cs[0][1]);
@@ -159,8 +171,10 @@
       ctx.closePath();
       ctx.fill();
     }
+    if (prov) drawMarker(ctx, apex, prov, cam.color);
     ctx.setLineDash([]);
-    return true;
+    const o = cs.reduce((a, p) => [a[0] + p[0] / 4, a[1] + p[1] / 4], [0, 0]);
+    return [apex, o];
   }
 
   const views = [];
@@ -210,9 +224,12 @@
     }
     items.sort((a, b) => b.z - a.z); // painter's order: far first
     let drawn = 0;
+    view.spots = [];
     for (const it of items) {
-      if (drawFrustum(ctx, V, it.c, it.R, it.C, it.gt, !it.gt && state.photos, base) && !it.gt) {
+      const spots = drawFrustum(ctx, V, it.c, it.R, it.C, it.gt, !it.gt && state.photos, base);
+      if (spots && !it.gt) {
         drawn++;
+        view.spots.push([it.c, ...spots]);
       }
     }
     view.drawn = drawn;
@@ -222,6 +239,81 @@
     document.getElementById("tval").textContent = state.t.toFixed(3);
     body.dataset.t = state.t.toFixed(3);
     body.dataset.drawn = views.map((v) => v.drawn).join(",");
+  }
+
+  // ---------------------------------------------------------------- camera facts
+  function camText(cam) { // name, uncertainty and the method's facts, one per line
+    const lines = [cam.name];
+    if (cam.unc !== null && cam.unc !== undefined) lines.push(`\u00b1${cam.unc.toFixed(1)}\u00b0`);
+    return lines.concat(cam.info ? cam.info.facts : []).join("\n");
+  }
+  function hover(view, e) { // tooltip of the camera whose centre or photo is nearest
+    const r = view.canvas.getBoundingClientRect();
+    const x = e.clientX - r.left, y = e.clientY - r.top;
+    let best = -1, bd = 16 * 16;
+    for (const [c, ...pts] of view.spots || []) {
+      for (const p of pts) {
+        const d = (p[0] - x) ** 2 + (p[1] - y) ** 2;
+        if (d < bd) { bd = d; best = c; }
+      }
+    }
+    view.tip.hidden = best < 0;
+    if (best < 0) return;
+    view.tip.textContent = camText(D.cameras[best]);
+    view.tip.style.left = Math.min(x + 14, r.width - 160) + "px";
+    view.tip.style.top = (y + 10) + "px";
+  }
+  const PROV = { geometry: "registered by geometry", flow: "placed by the flow" };
+  function buildLegend() {
+    const counts = { geometry: 0, flow: 0 };
+    for (const cam of D.cameras) if (cam.info && cam.info.prov) counts[cam.info.prov]++;
+    if (!D.cameras.some((cam) => cam.info)) return;
+    body.dataset.provenance = `geometry:${counts.geometry},flow:${counts.flow}`;
+    const el = document.getElementById("legend");
+    const add = (cls, text) => {
+      const m = document.createElement("span");
+      m.className = "mark " + cls;
+      el.appendChild(m);
+      el.appendChild(document.createTextNode(text));
+    };
+    add("geometry", `solid, \u25cf filled centre: ${PROV.geometry} (${counts.geometry})`);
+    add("flow", `dotted, \u25cb hollow centre, faded photo: ${PROV.flow} (${counts.flow})`);
+    if (D.gt) add("gt", "dashed: ground truth");
+    el.appendChild(document.createTextNode(` \u2014 point at a camera for its facts (${D.glossary}).`));
+    el.hidden = false;
+  }
+  function stripEntry(cam) {
+    const fig = document.createElement("div");
+    fig.className = "thumb" + (cam.info && cam.info.prov ? " " + cam.info.prov : "");
+    if (cam.info) fig.title = camText(cam);
+    if (cam.thumb) {
+      const im = document.createElement("img");
+      im.src = cam.thumb; im.alt = cam.name; im.style.borderColor = cam.color;
+      fig.appendChild(im);
+    } else {
+      const sw = document.createElement("div");
+      sw.style.cssText = `width:40px;height:30px;margin:auto;border:4px solid ${cam.color}`;
+      fig.appendChild(sw);
+    }
+    let txt = cam.name;
+    if (cam.unc !== null && cam.unc !== undefined) txt += ` (\u00b1${cam.unc.toFixed(1)}\u00b0)`;
+    fig.appendChild(document.createTextNode(txt));
+    if (cam.info) {
+      if (cam.info.prov) {
+        const b = document.createElement("div");
+        b.className = "badge " + cam.info.prov;
+        b.textContent = cam.info.prov;
+        fig.appendChild(b);
+      }
+      const facts = cam.info.facts.filter((f) => f !== PROV[cam.info.prov]);
+      if (facts.length) {
+        const f = document.createElement("div");
+        f.className = "facts";
+        f.textContent = facts.join("\n");
+        fig.appendChild(f);
+      }
+    }
+    return fig;
   }
 
   // ---------------------------------------------------------------- page
@@ -238,21 +330,26 @@
       const label = document.createElement("div");
       label.className = "label";
       label.textContent = m.name;
-      div.appendChild(canvas); div.appendChild(label);
+      const tip = document.createElement("div");
+      tip.className = "tip"; tip.hidden = true;
+      div.appendChild(canvas); div.appendChild(label); div.appendChild(tip);
       main.appendChild(div);
-      views.push({ canvas, method: k, drawn: 0 });
+      const view = { canvas, tip, method: k, drawn: 0, spots: [] };
+      views.push(view);
       let drag = null;
       canvas.addEventListener("pointerdown", (e) => {
         drag = [e.clientX, e.clientY]; canvas.setPointerCapture(e.pointerId);
       });
       canvas.addEventListener("pointermove", (e) => {
-        if (!drag) return;
+        if (!drag) { hover(view, e); return; }
+        tip.hidden = true;
         state.yaw -= (e.clientX - drag[0]) * 0.01;
         state.pitch = Math.max(-1.45, Math.min(1.45, state.pitch + (e.clientY - drag[1]) * 0.01));
         drag = [e.clientX, e.clientY];
         renderAll();
       });
       canvas.addEventListener("pointerup", () => { drag = null; });
+      canvas.addEventListener("pointerleave", () => { tip.hidden = true; });
       canvas.addEventListener("wheel", (e) => {
         e.preventDefault();
         state.dist *= Math.exp(e.deltaY * 0.001);
@@ -260,23 +357,8 @@
       }, { passive: false });
     });
     const strip = document.getElementById("strip");
-    D.cameras.forEach((cam) => {
-      const fig = document.createElement("div");
-      fig.className = "thumb";
-      if (cam.thumb) {
-        const im = document.createElement("img");
-        im.src = cam.thumb; im.alt = cam.name; im.style.borderColor = cam.color;
-        fig.appendChild(im);
-      } else {
-        const sw = document.createElement("div");
-        sw.style.cssText = `width:40px;height:30px;margin:auto;border:4px solid ${cam.color}`;
-        fig.appendChild(sw);
-      }
-      let txt = cam.name;
-      if (cam.unc !== null && cam.unc !== undefined) txt += ` (\u00b1${cam.unc.toFixed(1)}\u00b0)`;
-      fig.appendChild(document.createTextNode(txt));
-      strip.appendChild(fig);
-    });
+    D.cameras.forEach((cam) => strip.appendChild(stripEntry(cam)));
+    buildLegend();
     document.getElementById("notes").textContent = (D.notes || []).join(" ");
     const slider = document.getElementById("time");
     slider.value = Math.round(state.t * 1000);
