@@ -1,6 +1,6 @@
 """Screenshot the viewer of a ``quacamfm predict`` export with headless chromium (for the docs).
 
-    python benchmarks/viewer_screenshot.py OUT_DIR PNG [--size 1400x900] [--hash "t=1&zoom=1.3"]
+    python benchmarks/viewer_screenshot.py OUT_DIR PNG [--size 1400x900] [--hash "t=1&trail=0"]
                                            [--overwrite]
 
 Reads ``OUT_DIR/viewer.html`` (never writes there), checks in a first headless load that the
@@ -47,7 +47,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("out_dir", type=Path, help="a `quacamfm predict` export folder")
     ap.add_argument("png", type=Path, help="screenshot to write")
     ap.add_argument("--size", default="1400x900", help="window WIDTHxHEIGHT (default 1400x900)")
-    ap.add_argument("--hash", default="t=1", help="viewer URL hash (t, yaw, pitch, zoom, ...)")
+    ap.add_argument("--hash", default="t=1&trail=0",
+                    help="viewer URL hash: t, yaw, pitch, zoom, gt, trail, photos (default "
+                         "t=1&trail=0: the exported cameras without the flow's paths)")
     ap.add_argument("--overwrite", action="store_true", help="replace an existing PNG")
     a = ap.parse_args(argv)
     page = a.out_dir / "viewer.html"

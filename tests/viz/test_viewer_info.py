@@ -62,6 +62,21 @@ def test_bad_facts_name_the_value(info, match):
         _data(cameras_info=info)
 
 
+SWEEP = """<script>
+setTimeout(() => {
+  const c = document.querySelector(".view canvas"), tip = document.querySelector(".tip");
+  const r = c.getBoundingClientRect(), seen = new Set();
+  for (let y = 0; y < r.height; y += 4) for (let x = 0; x < r.width; x += 4) {
+    c.dispatchEvent(new PointerEvent("pointermove", {clientX: r.left + x, clientY: r.top + y}));
+    if (!tip.hidden) seen.add(tip.textContent);
+  }
+  const out = document.createElement("pre");
+  out.id = "tips"; out.textContent = JSON.stringify([...seen]);
+  document.body.appendChild(out);
+}, 500);
+</script>"""
+
+
 @pytest.mark.skipif(CHROMIUM is None, reason="chromium is not installed "
                     "(apt-get install -y chromium)")
 def test_provenance_in_headless_chromium(tmp_path):
@@ -86,6 +101,13 @@ def test_provenance_in_headless_chromium(tmp_path):
     assert dom.count('class="thumb flow"') == 1
     assert "102 inliers" in dom and "reproj. 0.50 px" in dom and "spread 12.0\u00b0" in dom
     assert re.search(r'<div id="legend">[^<]*<span class="mark geometry">', dom), "legend hidden"
+    # pointing at a camera shows its facts (a sweep of synthetic pointer moves over the canvas)
+    sweep = pages["mixed"].with_name("sweep.html")
+    sweep.write_text(pages["mixed"].read_text().replace("</body>", SWEEP + "</body>"))
+    dom = chromium_run(["--dump-dom"], tmp_path / "ud1", sweep.resolve().as_uri())
+    tips = json.loads(re.search(r"<pre id=\"tips\">([^<]*)</pre>", dom).group(1))
+    assert "img3.jpg\nplaced by the flow\nspread 12.0\u00b0" in tips, tips
+    assert "img0.jpg\nregistered by geometry\n100 inliers\nreproj. 0.50 px" in tips, tips
     dom0 = chromium_run(["--dump-dom"], tmp_path / "ud0", pages["none"].resolve().as_uri())
     body0 = re.search(r"<body[^>]*>", dom0).group(0)
     assert 'data-status="ok"' in body0 and "data-provenance" not in body0, body0
