@@ -1,5 +1,6 @@
 // QuacamFM offline viewer: cameras as frustums with their photos, the flow from t = 0 to 1.
-// Plain canvas 2-D drawing with a small perspective projection; no external code.
+// Plain canvas 2-D drawing with a small perspective projection; no external code. Cameras with
+// facts (cam.info: {prov: "geometry" | "flow" | null, facts: [lines]}) get provenance marks.
 // Poses: R_cam_from_world (row-major 9) and camera centres C in world coordinates
 // (OpenCV camera axes: +X right, +Y down, +Z forward).
 "use strict";
