@@ -1,0 +1,255 @@
+"""Real photos: the flow alone, COLMAP and the geometry pipeline (quacamfm.sfm) on random subsets.
+
+On the CO3D apple (20 photos, ``gt_cameras.npz``) and the fox (50 photos, ``transforms.json``)
+of ``/work/shared/data/real``: subsets of N = 3, 5, 10, 20 photos, 5 draws each with fixed
+seeds (the same draws for every method), scored with ``quacamfm.evaluation.score.score_named``
+(PoseDiffusion protocol: all pairs; a camera a method does not pose counts as a failure).
+
+    OMP_WAIT_POLICY=PASSIVE PYTHONPATH=src python benchmarks/real_photos_sfm.py \
+        --out docs/real_photos_sfm [--methods flow,colmap,sfm-xfeat,...] [--sets apple,fox] \
+        [--sizes 3,5,10,20] [--draws 5]
+
+Methods: ``flow`` (``consensus:quacamfm:<embedded checkpoint>``, K = 8), ``colmap`` (the
+project's COLMAP predictor: SIFT, exhaustive matching, incremental mapping), ``sfm-<matcher>``
+(the geometry pipeline, no prior) and ``sfm-<matcher>+flow`` (with the flow's consensus as
+prior poses); matchers ``xfeat``, ``sift``, ``aliked``, ``disk``.
+
+Results are cached per (set, N, draw, method) in ``OUT.json`` (re-running skips finished
+entries; ``--redo`` recomputes) and summarised in ``OUT.md``.
+
+Seconds. The machine is shared (2 cores, several jobs), so every run reports process CPU
+seconds (``time.process_time``, what the run itself consumed, insensitive to other jobs; all
+methods run with one thread here) next to wall seconds. For ``sfm-*`` the features of a photo
+and the matches of a pair are computed once and reused by every draw and by the +flow
+variant (a pure speed-up of the sweep); their measured CPU seconds are added to each run that
+uses them, so a run's seconds are what it would cost alone. A ``+flow`` run also includes the
+flow's seconds.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+import zlib
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from quacamfm.data.photos import PhotoFolder
+from quacamfm.evaluation.predictors import build_predictor
+from quacamfm.evaluation.score import score_named
+from quacamfm.geometry.cameras import Cameras
+from quacamfm.io.named import NamedCameras
+from quacamfm.utils import atomic_write_json, atomic_write_text
+
+DATA = Path("/work/shared/data/real")
+SETS = {"apple": DATA / "co3d_apple", "fox": DATA / "fox"}
+CHECKPOINT = "src/quacamfm/assets/quacamfm_cpu.pt"
+FLOW_SPEC = f"consensus:quacamfm:{CHECKPOINT}"
+FLOW_K = 8
+KEYS = ["registered", "RRA@15", "RTA@15", "AUC@30", "cpu_s", "wall_s"]
+
+
+# ------------------------------------------------------------------ data and draws
+def load_set(name: str, image_size: int) -> dict[str, Any]:
+    folder = PhotoFolder(SETS[name], image_size=image_size)
+    item = folder[0]
+    names = [Path(p).name for p in item["paths"]]
+    return {"item": item, "names": names, "n": len(names)}
+
+
+def draw_indices(set_name: str, n_total: int, n: int, draw: int) -> list[int]:
+    """Sorted indices of draw ``draw`` of ``n`` photos: numpy's default generator seeded with
+    (crc32 of the set name, n, draw) -- fixed, and the same for every method."""
+    seed = [zlib.crc32(set_name.encode()), int(n), int(draw)]
+    rng = np.random.default_rng(seed)
+    return sorted(rng.choice(n_total, size=n, replace=False).tolist())
+
+
+def subset_item(item: dict[str, Any], idx: list[int]) -> dict[str, Any]:
+    n = len(item["paths"])
+    t = torch.tensor(idx)
+    out: dict[str, Any] = {}
+    for k, v in item.items():
+        if isinstance(v, torch.Tensor) and v.ndim >= 1 and v.shape[0] == n:
+            out[k] = v[t]
+        elif isinstance(v, list) and len(v) == n:
+            out[k] = [v[i] for i in idx]
+        else:
+            out[k] = v
+    return out
+
+
+def gt_named(sub: dict[str, Any]) -> NamedCameras:
+    n = len(sub["paths"])
+    R = sub["R_cam_from_world"].double()
+    cams = Cameras(R, sub["t_cam_from_world"].double(), torch.ones(n, 2, dtype=torch.float64),
+                   torch.zeros(n, 2, dtype=torch.float64), torch.ones(n, 2, dtype=torch.float64))
+    return NamedCameras([Path(p).name for p in sub["paths"]], cams)
+
+
+def score(sub: dict[str, Any], R: np.ndarray, t: np.ndarray, valid: np.ndarray
+          ) -> dict[str, float]:
+    names = [Path(p).name for p in sub["paths"]]
+    keep = [k for k in range(len(names)) if valid[k]]
+    m = len(keep)
+    cams = Cameras(torch.as_tensor(np.asarray(R)[keep], dtype=torch.float64).reshape(m, 3, 3),
+                   torch.as_tensor(np.asarray(t)[keep], dtype=torch.float64).reshape(m, 3),
+                   torch.ones(m, 2, dtype=torch.float64), torch.zeros(m, 2, dtype=torch.float64),
+                   torch.ones(m, 2, dtype=torch.float64))
+    res = score_named(NamedCameras([names[k] for k in keep], cams), gt_named(sub),
+                      protocol="posediffusion")
+    met = res["posediffusion"]["metrics"]
+    return {"registered": 100.0 * m / len(names), "RRA@15": met["RRA@15"],
+            "RTA@15": met["RTA@15"], "AUC@30": met["AUC@30"]}
+
+
+# ------------------------------------------------------------------ methods
+class Clock:
+    """CPU and wall seconds of a block."""
+
+    def __enter__(self) -> Clock:
+        self.c0, self.w0 = time.process_time(), time.perf_counter()
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.cpu = time.process_time() - self.c0
+        self.wall = time.perf_counter() - self.w0
+
+
+_PREDICTORS: dict[str, Any] = {}
+
+
+def predictor(spec: str) -> Any:
+    if spec not in _PREDICTORS:
+        _PREDICTORS[spec] = build_predictor(spec)
+    return _PREDICTORS[spec]
+
+
+def run_flow(sub: dict[str, Any]) -> dict[str, Any]:
+    pred = predictor(FLOW_SPEC)
+    with Clock() as c:
+        out = pred.predict(sub, num_hypotheses=FLOW_K, generator=torch.Generator().manual_seed(0))
+    R = out.R_cam_from_world[0].double().numpy()
+    t = out.t_cam_from_world[0].double().numpy()
+    return {"R": R, "t": t, "valid": out.valid[0].numpy(), "cpu_s": c.cpu, "wall_s": c.wall}
+
+
+def run_colmap(sub: dict[str, Any]) -> dict[str, Any]:
+    pred = predictor("colmap")
+    with Clock() as c:
+        out = pred.predict(sub, num_hypotheses=1, generator=torch.Generator().manual_seed(0))
+    return {"R": out.R_cam_from_world[0].double().numpy(),
+            "t": out.t_cam_from_world[0].double().numpy(), "valid": out.valid[0].numpy(),
+            "cpu_s": c.cpu, "wall_s": c.wall}
+
+
+METHODS = {"flow": run_flow, "colmap": run_colmap}
+
+
+def add_sfm_methods() -> None:
+    """``sfm-<matcher>`` and ``sfm-<matcher>+flow`` (see :mod:`sfm_runs`)."""
+    sys.path.insert(0, str(Path(__file__).parent))
+    from real_photos_sfm_runs import sfm_method
+
+    for m in ("xfeat", "sift", "aliked", "disk"):
+        METHODS[f"sfm-{m}"] = sfm_method(m, with_prior=False, flow=run_flow)
+        METHODS[f"sfm-{m}+flow"] = sfm_method(m, with_prior=True, flow=run_flow)
+
+
+# ------------------------------------------------------------------ table
+def summarise(results: dict[str, Any], sets: list[str], sizes: list[int], methods: list[str]
+              ) -> tuple[dict[str, Any], str]:
+    summary: dict[str, Any] = {}
+    lines = []
+    for s in sets:
+        lines += [f"### {s}", "",
+                  "| method | N | runs | registered % | RRA@15 | RTA@15 | AUC@30 | CPU s "
+                  "| wall s |", "|---|---|---|---|---|---|---|---|---|"]
+        for n in sizes:
+            for m in methods:
+                rows = [v for k, v in results.items()
+                        if k.startswith(f"{s}/{n}/") and k.endswith(f"/{m}")]
+                if not rows:
+                    continue
+                mean = {k: float(np.mean([r[k] for r in rows])) for k in KEYS}
+                summary[f"{s}/{n}/{m}"] = mean | {"runs": len(rows)}
+                lines.append(f"| {m} | {n} | {len(rows)} | {mean['registered']:.0f} | "
+                             f"{mean['RRA@15']:.1f} | {mean['RTA@15']:.1f} | "
+                             f"{mean['AUC@30']:.1f} | {mean['cpu_s']:.1f} | "
+                             f"{mean['wall_s']:.1f} |")
+        lines.append("")
+    return summary, "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--out", default="docs/real_photos_sfm")
+    ap.add_argument("--methods", default="flow,colmap")
+    ap.add_argument("--sets", default="apple,fox")
+    ap.add_argument("--sizes", default="3,5,10,20")
+    ap.add_argument("--draws", type=int, default=5)
+    ap.add_argument("--redo", action="store_true")
+    ap.add_argument("--import", dest="imports", action="append", default=[],
+                    help="a results JSON of an earlier run whose runs are reused (e.g. the "
+                    "slow COLMAP rows computed separately)")
+    args = ap.parse_args(argv)
+    torch.set_num_threads(1)
+    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+    if any(m.startswith("sfm-") for m in methods):
+        add_sfm_methods()
+    unknown = [m for m in methods if m not in METHODS]
+    if unknown:
+        raise SystemExit(f"unknown methods {unknown}; known: {sorted(METHODS)}")
+    sets = [s.strip() for s in args.sets.split(",")]
+    sizes = [int(x) for x in args.sizes.split(",")]
+    out = Path(args.out)
+    res_path = out.with_suffix(".json")
+    results = json.loads(res_path.read_text())["runs"] if res_path.exists() else {}
+    for extra in args.imports:
+        for k, v in json.loads(Path(extra).read_text())["runs"].items():
+            results.setdefault(k, v)
+    image_size = int(predictor(FLOW_SPEC).image_size)
+    for s in sets:
+        data = load_set(s, image_size)
+        for n in sizes:
+            if n > data["n"]:
+                continue
+            seen: dict[tuple[int, ...], int] = {}
+            for d in range(args.draws):
+                idx = draw_indices(s, data["n"], n, d)
+                first = seen.setdefault(tuple(idx), d)  # N = all photos: every draw is one
+                sub = subset_item(data["item"], idx)
+                for m in methods:
+                    key = f"{s}/{n}/{d}/{m}"
+                    if key in results and not args.redo:
+                        continue
+                    if first != d and f"{s}/{n}/{first}/{m}" in results:
+                        results[key] = dict(results[f"{s}/{n}/{first}/{m}"], same_as=first)
+                        continue
+                    r = METHODS[m](sub)
+                    row = score(sub, r["R"], r["t"], r["valid"])
+                    row |= {"cpu_s": r["cpu_s"], "wall_s": r["wall_s"],
+                            "images": [data["names"][i] for i in idx]}
+                    row |= {k: v for k, v in r.items() if k.startswith("info")}
+                    results[key] = row
+                    print(f"{key}: reg {row['registered']:.0f}% RRA@15 {row['RRA@15']:.1f} "
+                          f"AUC@30 {row['AUC@30']:.1f} cpu {row['cpu_s']:.1f}s "
+                          f"wall {row['wall_s']:.1f}s", flush=True)
+                    atomic_write_json(res_path, {"command": " ".join(sys.argv),
+                                                 "runs": results})
+    all_methods = sorted({k.split("/")[-1] for k in results})
+    summary, table = summarise(results, sets, sizes, all_methods)
+    atomic_write_json(res_path, {"command": " ".join(sys.argv), "runs": results,
+                                 "summary": summary})
+    atomic_write_text(out.with_suffix(".table.md"), table + "\n")
+    print(table)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
