@@ -54,7 +54,7 @@ class SiftMatcher(Matcher):
         grey = np.ascontiguousarray(np.clip(grey * 255.0 + 0.5, 0, 255).astype(np.uint8))
         kp, desc = self._extractor.extract_from_uint8_array(grey)
         kp = self._pycolmap.keypoints_to_matrix(kp)
-        d = np.asarray(desc.data, dtype=np.float32).reshape(len(kp), -1)
+        d = np.asarray(desc.data, dtype=np.float32).reshape(len(kp), 128)  # 0 rows if blank
         d = torch.from_numpy(d)
         d = d / d.norm(dim=1, keepdim=True).clamp_min(1e-12)
         xy = to_full_resolution(kp[:, :2], loaded)

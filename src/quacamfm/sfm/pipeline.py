@@ -23,6 +23,7 @@ reprojection error, so that a caller can show which poses to trust.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Sequence
 from typing import Any
@@ -122,6 +123,8 @@ def reconstruct(
         have ``valid = False`` and provenance ``"none"``.
     """
     opts = options or SfmOptions()
+    if intrinsics is not None and opts.refine_intrinsics:
+        opts = dataclasses.replace(opts, refine_intrinsics=False)  # given: kept fixed
     images = list(images)
     n = len(images)
     if n < 2:
