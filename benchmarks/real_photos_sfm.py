@@ -151,14 +151,29 @@ def run_colmap(sub: dict[str, Any]) -> dict[str, Any]:
 METHODS = {"flow": run_flow, "colmap": run_colmap}
 
 
-def add_sfm_methods() -> None:
-    """``sfm-<matcher>`` and ``sfm-<matcher>+flow`` (see :mod:`sfm_runs`)."""
+def add_sfm_methods(names: list[str], cache_dir: str | None = None) -> None:
+    """``sfm-<matcher>[+flow][@global]``: the pipeline with that matcher, with the flow's
+    consensus as prior (``+flow``), with the global mapper (``@global``; default incremental);
+    see ``real_photos_sfm_runs.py``."""
     sys.path.insert(0, str(Path(__file__).parent))
+    import real_photos_sfm_runs
     from real_photos_sfm_runs import sfm_method
 
-    for m in ("xfeat", "sift", "aliked", "disk"):
-        METHODS[f"sfm-{m}"] = sfm_method(m, with_prior=False, flow=run_flow)
-        METHODS[f"sfm-{m}+flow"] = sfm_method(m, with_prior=True, flow=run_flow)
+    if cache_dir is not None:
+        real_photos_sfm_runs.CACHE_DIR = Path(cache_dir)
+        real_photos_sfm_runs.CACHE_DIR.mkdir(parents=True, exist_ok=True)
+    from quacamfm.sfm import SfmOptions
+
+    for name in names:
+        if not name.startswith("sfm-"):
+            continue
+        base, _, mapper = name[4:].partition("@")
+        matcher, _, prior = base.partition("+")
+        if matcher not in ("xfeat", "sift", "aliked", "disk") or prior not in ("", "flow"):
+            continue
+        opts = SfmOptions(mapper=mapper or "incremental")
+        METHODS[name] = sfm_method(matcher, with_prior=prior == "flow", flow=run_flow,
+                                   options=opts)
 
 
 # ------------------------------------------------------------------ table
@@ -194,14 +209,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--sizes", default="3,5,10,20")
     ap.add_argument("--draws", type=int, default=5)
     ap.add_argument("--redo", action="store_true")
+    ap.add_argument("--cache-dir", default=None,
+                    help="keep features and matches (and their measured seconds) here between "
+                    "runs")
     ap.add_argument("--import", dest="imports", action="append", default=[],
                     help="a results JSON of an earlier run whose runs are reused (e.g. the "
                     "slow COLMAP rows computed separately)")
     args = ap.parse_args(argv)
     torch.set_num_threads(1)
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
-    if any(m.startswith("sfm-") for m in methods):
-        add_sfm_methods()
+    add_sfm_methods(methods, args.cache_dir)
     unknown = [m for m in methods if m not in METHODS]
     if unknown:
         raise SystemExit(f"unknown methods {unknown}; known: {sorted(METHODS)}")

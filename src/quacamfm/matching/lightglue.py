@@ -38,13 +38,14 @@ class LightGlueMatcher(Matcher):
     Args:
         features: ``"aliked"`` or ``"disk"``.
         max_side: longer image side the extractor sees.
-        max_keypoints: keypoints kept per image.
+        max_keypoints: keypoints kept per image (1024, the XFeat default's budget: LightGlue's
+            time grows about quadratically with it, 6 s a pair at 2048 on one core here).
         min_conf: LightGlue's match threshold.
         device: torch device.
     """
 
     def __init__(self, features: str = "aliked", max_side: int = 1024,
-                 max_keypoints: int = 2048, min_conf: float = 0.1, device: str = "cpu"
+                 max_keypoints: int = 1024, min_conf: float = 0.1, device: str = "cpu"
                  ) -> None:
         if features not in LIGHTGLUE_FEATURES:
             raise ValueError(f"LightGlue features must be one of {sorted(LIGHTGLUE_FEATURES)}, "

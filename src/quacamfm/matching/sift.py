@@ -27,17 +27,18 @@ class SiftMatcher(Matcher):
 
     Args:
         max_side: longer image side for extraction (``None``: full resolution).
-        max_features: SIFT features kept per image.
+        max_features: SIFT features kept per image (4096, the project's COLMAP baseline's
+            budget; matching time grows with its square).
         max_ratio, max_distance: ratio test and largest descriptor angle (radians).
         num_threads: COLMAP extraction threads.
     """
 
     name = "sift"
 
-    def __init__(self, max_side: int | None = 1600, max_features: int = 8192,
+    def __init__(self, max_side: int | None = 1600, max_features: int = 4096,
                  max_ratio: float = 0.8, max_distance: float = 0.7, num_threads: int = 1
                  ) -> None:
-        pycolmap = require("pycolmap", extra="colmap")
+        pycolmap = require("pycolmap", extra="matching")
         opts = pycolmap.FeatureExtractionOptions()
         opts.use_gpu = False
         opts.num_threads = int(num_threads)

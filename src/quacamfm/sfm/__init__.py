@@ -2,8 +2,8 @@
 
 :func:`reconstruct` gives every camera a pose: registered by the mapper (``"geometry"``),
 from two-view geometry (``"two-view"``), or from the caller's prior poses aligned onto the
-reconstruction (``"flow"``); see :mod:`quacamfm.sfm.pipeline`. Needs ``pycolmap``
-(``pip install "quacamfm[colmap]"``) and, for the learned matchers, ``quacamfm[matching]``.
+reconstruction (``"flow"``); see :mod:`quacamfm.sfm.pipeline`. Needs the ``matching`` extra
+(``pip install "quacamfm[matching]"``: pycolmap >= 4.2 and the learned matchers).
 """
 
 from .pipeline import reconstruct

@@ -99,7 +99,7 @@ def _global_options(pycolmap: Any, opts: Any, n: int) -> Any:
 
 def run_mapper(ws: Workspace, opts: Any) -> MappedCameras:
     """Map with ``opts.mapper``; the largest model's cameras (see the module docstring)."""
-    pycolmap = require("pycolmap", extra="colmap")
+    pycolmap = require("pycolmap", extra="matching")
     n = len(ws.names)
     f0 = np.zeros((n, 2))
     c0 = np.zeros((n, 2))

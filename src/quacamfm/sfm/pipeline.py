@@ -14,7 +14,8 @@ for every camera.
    intrinsics);
 5. cameras the mapper did not register: from two-view geometry with posed cameras
    (:func:`.placement.place_two_view`; with 2-3 views, where the mapper usually fails, this
-   poses them all), then from the prior poses aligned by a similarity
+   poses them all; the prior sets single-link baselines only where it agrees with the
+   geometry), then from the prior poses aligned by a similarity
    (:func:`.placement.place_by_prior`).
 
 Every camera carries its provenance (:class:`Provenance`), inlier count, 3-D point count and
@@ -41,7 +42,7 @@ from quacamfm.matching import (
 
 from .calibration import estimate_focal_ratio
 from .mapping import camera_intrinsics, run_mapper
-from .placement import place_by_prior, place_two_view
+from .placement import place_by_prior, place_two_view, prior_agrees
 from .result import Provenance, SfmOptions, SfmResult
 from .verify import verify_pairs
 from .workspace import CameraGuess, Workspace
@@ -178,7 +179,8 @@ def reconstruct(
     R, t = mapped.R.copy(), mapped.t.copy()
     posed = mapped.registered.copy()
     provenance = [Provenance.GEOMETRY if r else Provenance.NONE for r in posed]
-    for k in np.flatnonzero(place_two_view(R, t, posed, geo, prior_np)):
+    credible = prior_np is not None and prior_agrees(R, posed, prior_np[0])
+    for k in np.flatnonzero(place_two_view(R, t, posed, geo, prior_np if credible else None)):
         provenance[k] = Provenance.TWO_VIEW
     if prior_np is not None:
         for k in np.flatnonzero(place_by_prior(R, t, posed, *prior_np)):
@@ -193,7 +195,7 @@ def reconstruct(
     times["total_s"] = time.perf_counter() - t0
     info = {"times": times, "mapper": opts.mapper, "num_pairs_matched": len(matches),
             "num_pairs_verified": len(geo), "num_pairs_dropped_uncalibrated": dropped,
-            "num_models": mapped.num_models,
+            "num_models": mapped.num_models, "prior_agrees": credible,
             "num_points3D": mapped.num_points3D, "focal_ratio_self_calibrated": phi,
             "counts": None,
             "pairs": [{"i": p.i, "j": p.j, "config": p.config, "inliers": p.num_inliers,

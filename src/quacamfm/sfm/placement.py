@@ -25,7 +25,7 @@ from quacamfm.geometry.alignment import Similarity, align_poses, apply_similarit
 
 from .verify import PairGeometry
 
-__all__ = ["place_two_view", "place_by_prior", "prior_similarity"]
+__all__ = ["place_two_view", "place_by_prior", "prior_similarity", "prior_agrees"]
 
 
 def _centre(R: np.ndarray, t: np.ndarray) -> np.ndarray:
@@ -39,6 +39,20 @@ def prior_similarity(posed: np.ndarray, R: np.ndarray, t: np.ndarray,
     if len(idx) == 0:
         return None
     return align_poses(prior_R[idx], prior_t[idx], R[idx], t[idx])
+
+
+def prior_agrees(R: np.ndarray, posed: np.ndarray, prior_R: np.ndarray,
+                 max_median_deg: float = 15.0) -> bool:
+    """Whether the prior's rotations agree with the geometry on the posed cameras: after the
+    best common rotation, the median angle between prior and geometric rotations is below
+    ``max_median_deg`` (at least two posed cameras). The prior's baseline lengths are used for
+    two-view placement only then: on real photos the flow's poses can be near chance."""
+    idx = np.flatnonzero(posed)
+    if len(idx) < 2:
+        return False
+    Q = rotation_mean(np.einsum("nji,njk->nik", R[idx], prior_R[idx]))
+    c = (np.einsum("nij,nij->n", prior_R[idx] @ Q.T, R[idx]) - 1.0) / 2.0
+    return bool(np.median(np.degrees(np.arccos(np.clip(c, -1.0, 1.0)))) < max_median_deg)
 
 
 def _links(pairs: Sequence[PairGeometry], k: int, posed: np.ndarray, min_inliers: int
@@ -149,7 +163,8 @@ def _baseline(a: int, k: int, R: np.ndarray, t: np.ndarray, posed: np.ndarray,
     if len(idx) >= 2:
         C = np.stack([_centre(R[i], t[i]) for i in idx])
         d = np.linalg.norm(C[:, None] - C[None], axis=-1)
-        return float(np.median(d[np.triu_indices(len(idx), 1)])) or 1.0
+        np.fill_diagonal(d, np.inf)
+        return float(np.median(d.min(axis=1))) or 1.0
     return 1.0
 
 

@@ -49,7 +49,7 @@ class PairGeometry:
 def verify_pairs(ws: Workspace, min_inliers: int = 15, ransac_max_error: float = 4.0,
                  num_threads: int = 1, seed: int = 0) -> list[PairGeometry]:
     """(Re)run two-view verification on all matched pairs of ``ws`` (clears earlier results)."""
-    pycolmap = require("pycolmap", extra="colmap")
+    pycolmap = require("pycolmap", extra="matching")
     ws.db.clear_two_view_geometries()
     opts = pycolmap.TwoViewGeometryOptions()
     opts.min_num_inliers = int(min_inliers)

@@ -79,7 +79,7 @@ class Workspace:
         self._tmp: tempfile.TemporaryDirectory | None = None
 
     def __enter__(self) -> Workspace:
-        pycolmap = require("pycolmap", extra="colmap")
+        pycolmap = require("pycolmap", extra="matching")
         self._tmp = tempfile.TemporaryDirectory(prefix="quacamfm_sfm_")
         try:
             self._setup(pycolmap)
