@@ -19,8 +19,8 @@ from quacamfm.methods import (
 )
 from quacamfm.methods.reference import OraclePredictor, RandomPredictor
 
-EXPECTED = {"quacamfm", "quacamfm-lerp", "posereg", "diffusion", "quacamfm-guided", "colmap",
-            "medoid", "consensus", "oracle", "random"}
+EXPECTED = {"quacamfm", "quacamfm-lerp", "posereg", "diffusion", "quacamfm-guided",
+            "quacamfm-sfm", "colmap", "medoid", "consensus", "oracle", "random"}
 
 
 def test_every_method_is_one_catalog_entry():

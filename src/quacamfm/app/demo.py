@@ -13,7 +13,8 @@ scores it with both protocols and writes the viewer and figures. Layout::
 
 Everything is written into a staging folder and published into ``OUT`` at the end
 (:func:`quacamfm.outputs.staged_output`): only files an earlier demo wrote (listed in its
-``summary.json``) are ever replaced. With ``photos`` it is ``predict_folder(photos, OUT)``.
+``summary.json``) are ever replaced. With ``photos`` it is ``quacamfm predict PHOTOS --out OUT``
+(``quacamfm-sfm`` when its extras are installed).
 """
 
 from __future__ import annotations
@@ -104,7 +105,7 @@ def run_demo(
     kw = dict(checkpoint=checkpoint, methods=methods, hypotheses=hypotheses, steps=steps,
               solver=solver, seed=seed, device=device, progress=progress, aggregate=aggregate)
     if photos is not None:
-        res = predict_folder(photos, out, overwrite=overwrite, **kw)
+        res = predict_folder(photos, out, overwrite=overwrite, prefer_sfm=True, **kw)
         return {"out": str(out), "photos": str(photos), "viewer": str(out / "viewer.html"),
                 "score": res.score, "results": [res]}
     owned = _owned(out)

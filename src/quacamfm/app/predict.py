@@ -23,6 +23,7 @@ original photo size.
 
 from __future__ import annotations
 
+import importlib.util
 import time
 import warnings
 from dataclasses import dataclass, field
@@ -62,6 +63,7 @@ __all__ = [
     "format_score",
     "owned_files",
     "method_specs",
+    "default_method",
 ]
 
 
@@ -137,22 +139,37 @@ def owned_files(out: Path) -> list[str] | None:
 
 
 def method_specs(methods: list[str] | None, checkpoint: str | Path | None, hypotheses: int,
-                 aggregate: str) -> tuple[list[str], Path]:
+                 aggregate: str, prefer_sfm: bool = False) -> tuple[list[str], Path]:
     """The catalog specs to run and the default checkpoint. No ``methods``: the method the
     checkpoint holds. With K > 1 a spec that is not already a wrapper gets ``aggregate:``."""
     ck = Path(checkpoint) if checkpoint is not None else default_checkpoint()
     if not ck.exists():
         raise FileNotFoundError(f"--checkpoint not found: {ck}")
-    specs = list(methods) if methods else [checkpoint_method(ck)]
+    if methods:
+        specs = list(methods)
+    else:
+        specs = [default_method(ck) if prefer_sfm else checkpoint_method(ck)]
+    parsed = [parse_method_spec(s) for s in specs]
+    names = [name for _, name, _ in parsed]
     out = []
-    for s in specs:
-        label, name, arg = parse_method_spec(s)
-        if "=" not in str(s).split(":", 1)[0]:
+    for s, (label, name, arg) in zip(specs, parsed):
+        if "=" not in str(s).split(":", 1)[0] and names.count(name) == 1:
             label = name  # the viewer's and the tables' label: the method, not its file
         if hypotheses > 1 and not (CATALOG[name].wraps or CATALOG[name].deterministic):
             name = f"{aggregate}:{name}"
         out.append(f"{label}={name}" + (f":{arg}" if arg else ""))
     return out, ck
+
+
+def default_method(checkpoint: str | Path | None = None) -> str:
+    """What ``quacamfm predict`` runs without ``--method``: ``quacamfm-sfm`` (the flow fused
+    with geometry: every camera posed) when the checkpoint (default: the embedded one) holds a
+    QuacamFM model and the method's extras are installed; else the method it holds."""
+    held = checkpoint_method(Path(checkpoint) if checkpoint is not None else default_checkpoint())
+    sfm = CATALOG["quacamfm-sfm"]
+    if held == sfm.checkpoint_of and all(importlib.util.find_spec(m) for m, _ in sfm.extras):
+        return sfm.name
+    return held
 
 
 def _checkpoints(pred: Predictor) -> list[str]:
@@ -166,7 +183,7 @@ def _checkpoints(pred: Predictor) -> list[str]:
 
 def _run(pred: Predictor, spec: str, item: dict[str, Any], k: int, seed: int, device: str,
          selection: str) -> MethodRun:
-    gen = torch.Generator(device=torch.device(device)).manual_seed(int(seed))
+    gen = torch.Generator().manual_seed(int(seed))  # CPU: draws move to the method's device
     t0 = time.perf_counter()
     p = pred.predict(item, k, gen, record=pred.can_record)
     elapsed = time.perf_counter() - t0
@@ -230,6 +247,7 @@ def predict_folder(
     focal_guess: float = 1.2,
     thumb_px: int = 96,
     write_figures: bool = True,
+    prefer_sfm: bool = False,
 ) -> PredictResult:
     """Predict the cameras of the photos in ``photos`` and write the exports under ``out``.
 
@@ -241,8 +259,9 @@ def predict_folder(
         checkpoint: run directory or checkpoint file used by checkpoint methods given without
             one; default the embedded model.
         methods: catalog specs ``[LABEL=]NAME[:ARG]`` (``quacamfm methods``); default the
-            method the checkpoint holds. The first is exported; all are shown in the viewer
-            and scored.
+            method the checkpoint holds (the command line's default is :func:`default_method`:
+            ``quacamfm-sfm`` when its extras are installed, ``prefer_sfm=True``). The first is
+            exported; all are shown in the viewer and scored.
         hypotheses: K samples per method (K > 1: per-camera uncertainty, and the exported
             cameras chosen by ``aggregate``: ``"consensus"`` or ``"medoid"``).
         steps, solver, seed, device: flow integration and randomness.
@@ -262,10 +281,11 @@ def predict_folder(
     owned = owned_files(out) if out.is_dir() else None
     check_output_dir(out, inputs=inputs, owned=owned, names=_EXPORT_FILES, overwrite=overwrite,
                      what="`quacamfm predict` export")  # before any work
-    specs, default_ck = method_specs(methods, ck, k, aggregate)
+    specs, default_ck = method_specs(methods, ck, k, aggregate, prefer_sfm)
     labels = [parse_method_spec(s)[0] for s in specs]
     if len(set(labels)) != len(labels):
-        raise ValueError(f"each method may be given once, got {labels}")
+        raise ValueError(f"each --method needs its own label, got {labels}; name them, e.g. "
+                         "--method A=quacamfm:runA --method B=quacamfm:runB")
 
     bar = tqdm(total=len(specs) * 2 + 2, desc="predict", unit="stage", disable=not progress)
     preds = []
@@ -317,7 +337,8 @@ def predict_folder(
             "focal_guessed": bool(items.first["focal_guessed"]),
             "methods": [{"label": r.label, "spec": r.spec, "checkpoint": r.checkpoint,
                          "selection": r.selection, "time_s": r.time_s, "config": r.config,
-                         "num_posed": int(r.posed.sum())} for r in runs],
+                         "num_posed": int(r.posed.sum()), "facts": _facts(r.prediction)}
+                        for r in runs],
             "time_total_s": time.perf_counter() - t_start, "files": files,
             "written": sorted([*list_files(tmp), "prediction.json"]),
         })
@@ -367,12 +388,21 @@ class _Photos:
                 self.principal, self.hw))
 
     def named(self, run: MethodRun, with_spread: bool = False) -> NamedCameras:
-        """The cameras ``run`` posed, with the photos' intrinsics."""
+        """The cameras ``run`` posed: the intrinsics the method estimated
+        (``extra["focal_px"]`` / ``["principal_px"]``, full-resolution pixels) or else the
+        photos'; the method's per-camera facts (``extra["cameras_info"]``)."""
         m = run.posed
-        cams = Cameras(run.R_export, run.t_export, self.focal[m], self.principal[m], self.hw[m])
+        extra = run.prediction.extra
+        focal, principal = self.focal, self.principal
+        if extra.get("focal_px") is not None and extra.get("principal_px") is not None:
+            focal = torch.as_tensor(extra["focal_px"], dtype=torch.float64)
+            principal = torch.as_tensor(extra["principal_px"], dtype=torch.float64)
+        cams = Cameras(run.R_export, run.t_export, focal[m], principal[m], self.hw[m])
         unc = run.spread_deg[m] if with_spread and run.spread_deg is not None else None
+        info = extra.get("cameras_info")
+        info = None if info is None else [d for d, ok in zip(info, m.tolist()) if ok]
         return NamedCameras([nm for nm, ok in zip(self.names, m.tolist()) if ok], cams,
-                            uncertainty_deg=unc)
+                            uncertainty_deg=unc, info=info)
 
 
 def _score(runs: list[MethodRun], photos: _Photos, folder: PhotoFolder, k: int) -> dict | None:
@@ -413,6 +443,14 @@ def _notes(runs: list[MethodRun], named: NamedCameras, photos: _Photos, label: s
     return notes
 
 
+def _facts(pred: Prediction) -> dict[str, Any]:
+    """The prediction's scalar facts (timings, guidance and reconstruction counts) for
+    ``prediction.json``; per-camera lists go to cameras.json."""
+    skip = {"cameras_info", "focal_px", "principal_px", "spread_deg"}
+    return {k: v for k, v in pred.extra.items()
+            if k not in skip and (v is None or isinstance(v, str | int | float | bool | dict))}
+
+
 def _prediction_facts(main: MethodRun, names: list[str], k: int, item: dict,
                       focal_guess: float) -> dict[str, Any]:
     """The ``prediction`` entry of cameras.json: how the cameras were made."""
@@ -433,7 +471,8 @@ def _prediction_facts(main: MethodRun, names: list[str], k: int, item: dict,
         if learned else "the intrinsics the photos were read with (see focal_guessed)",
         "uncertainty_deg": ("per-camera spread: mean geodesic angle of the camera's relative "
                             "rotations in the other hypotheses around the medoid's (degrees)")
-        if main.spread_deg is not None else "absent (K = 1)",
+        if main.spread_deg is not None else ("absent (K = 1)" if k == 1 else
+                                             "absent: the method's K answers are copies"),
     }
 
 

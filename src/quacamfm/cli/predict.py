@@ -34,8 +34,9 @@ def add_common_options(p: argparse.ArgumentParser) -> None:
                    help="method to run, as for `quacamfm eval` (`quacamfm methods` lists the "
                    "catalog: quacamfm, quacamfm-guided, colmap, ...); a checkpoint method "
                    "without :CHECKPOINT uses --checkpoint. Repeat to compare methods side by "
-                   "side in the viewer (the first is exported). Default: the method the "
-                   "checkpoint holds")
+                   "side in the viewer (the first is exported). Default: quacamfm-sfm (the "
+                   "flow fused with geometry) when its extras are installed, else the method "
+                   "the checkpoint holds")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--debug", action="store_true", help="show tracebacks of errors")
 
@@ -76,7 +77,7 @@ def run(args: argparse.Namespace) -> int:
     from quacamfm.app.predict import predict_folder
 
     res = predict_folder(
-        args.photos, args.out, checkpoint=args.checkpoint, methods=args.method,
+        args.photos, args.out, checkpoint=args.checkpoint, methods=args.method, prefer_sfm=True,
         hypotheses=args.hypotheses, steps=args.steps, solver=args.solver, seed=args.seed,
         device=args.device, progress=not args.no_progress, overwrite=args.overwrite,
         aggregate=args.aggregate,

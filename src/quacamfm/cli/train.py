@@ -186,7 +186,7 @@ class _Stopped(KeyboardInterrupt):
 def _install_handlers(state: dict) -> dict:
     def handler(signum, _frame):
         tr = state.get("trainer")
-        if state.get("fitting") and tr is not None and tr._stop is None:
+        if state.get("fitting") and tr is not None and tr.stop_signal is None:
             tr.request_stop(signum)  # finish this step, write the checkpoint, return
             return
         raise _Stopped(signum)

@@ -38,17 +38,19 @@ class RotationManifold:
     name: str
     velocity_dim: int
 
+    #: what the velocity is, for messages
+    velocity_kind = "velocity"
+
     def step(self, q: torch.Tensor, v: torch.Tensor, dt: float | torch.Tensor) -> torch.Tensor:
         """Advance ``q (..., 4)`` by velocity ``v (..., velocity_dim)`` over ``dt`` (a float or a
         tensor broadcastable to ``v``)."""
         if v.shape[-1] != self.velocity_dim:
-            kind = "angular velocity" if self.name == "sphere" else "velocity"
-            raise ValueError(f"{self.name} step needs a (..., {self.velocity_dim}) {kind}, got "
-                             f"{tuple(v.shape)}")
-        if self.name == "sphere":
-            return quat_mul(q, quat_exp(v * dt))
-        q = q + v * dt
-        return q / q.norm(dim=-1, keepdim=True).clamp_min(1e-12)
+            raise ValueError(f"{self.name} step needs a (..., {self.velocity_dim}) "
+                             f"{self.velocity_kind}, got {tuple(v.shape)}")
+        return self._move(q, v * dt)
+
+    def _move(self, q: torch.Tensor, dv: torch.Tensor) -> torch.Tensor:
+        raise NotImplementedError
 
     def endpoint(self, q_t: torch.Tensor, v: torch.Tensor,
                  remaining: float | torch.Tensor) -> torch.Tensor:
@@ -57,8 +59,21 @@ class RotationManifold:
         return self.step(q_t, v, remaining)
 
 
-SPHERE = RotationManifold("sphere", 3)
-NORMALIZED = RotationManifold("normalized", 4)
+class _Sphere(RotationManifold):
+    velocity_kind = "angular velocity"
+
+    def _move(self, q: torch.Tensor, dv: torch.Tensor) -> torch.Tensor:
+        return quat_mul(q, quat_exp(dv))  # q (x) Exp(omega dt): stays on the sphere
+
+
+class _Normalized(RotationManifold):
+    def _move(self, q: torch.Tensor, dv: torch.Tensor) -> torch.Tensor:
+        q = q + dv
+        return q / q.norm(dim=-1, keepdim=True).clamp_min(1e-12)
+
+
+SPHERE: RotationManifold = _Sphere("sphere", 3)
+NORMALIZED: RotationManifold = _Normalized("normalized", 4)
 #: name -> manifold
 MANIFOLDS = {m.name: m for m in (SPHERE, NORMALIZED)}
 

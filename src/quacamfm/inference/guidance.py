@@ -228,7 +228,7 @@ def parse_guidance_options(arg: str) -> tuple[str, dict[str, Any]]:
     (``last`` is short for ``last_steps``); ``ValueError`` naming a bad option."""
     head, *opts = arg.split(",")
     fields = {f.name: f.type for f in dataclasses.fields(GuidanceConfig)}
-    alias = {"last": "last_steps", "steps": "last_steps", "guidance_steps": "last_steps"}
+    alias = {"last": "last_steps"}
     out: dict[str, Any] = {}
     for o in opts:
         key, sep, val = o.partition("=")
@@ -238,7 +238,10 @@ def parse_guidance_options(arg: str) -> tuple[str, dict[str, Any]]:
                              f"{sorted(fields)} (or 'last')")
         typ = fields[key]
         if typ == "bool":
-            out[key] = val.strip().lower() in ("1", "true", "yes")
+            word = val.strip().lower()
+            if word not in ("1", "0", "true", "false", "yes", "no"):
+                raise ValueError(f"guidance option {key} needs true or false, got {val!r}")
+            out[key] = word in ("1", "true", "yes")
         elif typ == "str":
             out[key] = val.strip()
         else:

@@ -38,6 +38,7 @@ from .guided import GUIDED
 from .posereg import POSEREG
 from .quacamfm import QUACAMFM, QUACAMFM_LERP
 from .reference import ORACLE, RANDOM
+from .sfm import SFM
 from .spec import BuildContext, MethodSpec
 from .wrappers import CONSENSUS, MEDOID
 
@@ -58,8 +59,8 @@ __all__ = [
 
 #: method name -> spec, in the order ``quacamfm methods`` lists them
 CATALOG: dict[str, MethodSpec] = {s.name: s for s in (
-    QUACAMFM, QUACAMFM_LERP, POSEREG, DIFFUSION, GUIDED, COLMAP, MEDOID, CONSENSUS, ORACLE,
-    RANDOM,
+    QUACAMFM, QUACAMFM_LERP, POSEREG, DIFFUSION, GUIDED, SFM, COLMAP, MEDOID, CONSENSUS,
+    ORACLE, RANDOM,
 )}
 
 

@@ -58,17 +58,9 @@ class GuidedPredictor(ModelPredictor):
 
 
 def _build(ctx: BuildContext) -> GuidedPredictor:
-    model = ctx.model
-    if getattr(model.cfg, "rotation_path", None) != "slerp":
-        raise ValueError(f"quacamfm-guided: checkpoint {ctx.checkpoint} holds a "
-                         f"rotation_path={model.cfg.rotation_path!r} model; the guidance "
-                         "corrects the angular velocity and needs a QuacamFM (slerp) model")
-    opts = dict(ctx.arg_options)
-    if ctx.options.get("guidance_steps") is not None:
-        opts["last_steps"] = int(ctx.options["guidance_steps"])
-    if ctx.options.get("guidance_strength") is not None:
-        opts["strength"] = float(ctx.options["guidance_strength"])
-    return GuidedPredictor(model, guidance=GuidanceConfig(**opts), steps=ctx.option("steps", 30),
+    # checkpoint_of="quacamfm": the catalog has checked it holds a QuacamFM (slerp) model
+    return GuidedPredictor(ctx.model, guidance=GuidanceConfig(**ctx.arg_options),
+                           steps=ctx.option("steps", 30),
                            solver=ctx.option("solver", DEFAULT_SOLVER), device=ctx.device,
                            name=ctx.label, checkpoint=ctx.checkpoint)
 

@@ -32,6 +32,9 @@ class OraclePredictor(Predictor):
         k = check_num_hypotheses(num_hypotheses)
         self.check_record(record)
         timer = Timer(self.device)
+        if "R_cam_from_world" not in item or "t_cam_from_world" not in item:
+            raise ValueError("method 'oracle' needs the ground truth of every camera (e.g. "
+                             "gt_cameras.npz or transforms.json covering every photo)")
         with timer.section("total"):
             R = torch.as_tensor(item["R_cam_from_world"], dtype=torch.float32)
             t = torch.as_tensor(item["t_cam_from_world"], dtype=torch.float32)

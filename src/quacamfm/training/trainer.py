@@ -436,6 +436,11 @@ class Trainer:
         self.batch_in_epoch = int(ckpt["data"]["batch_in_epoch"])
         restore_rng(ckpt["rng"], self.flow_gen)
 
+    @property
+    def stop_signal(self) -> int | None:
+        """The signal a stop was requested with (:meth:`request_stop`), else None."""
+        return self._stop
+
     def request_stop(self, signum: int) -> None:
         """Ask :meth:`fit` to stop after the current step, writing the checkpoint."""
         self._stop = int(signum)
