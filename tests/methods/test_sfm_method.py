@@ -1,0 +1,103 @@
+"""``quacamfm-sfm`` through the catalog and ``predict``: on a small rendered scene with known
+cameras every camera is posed by geometry and the exports and the viewer carry each camera's
+provenance; a blank photo is placed by the flow and marked so."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from PIL import Image
+from sfm_scene import render_views
+
+from quacamfm.app.predict import predict_folder
+from quacamfm.data.photos import PhotoFolder
+from quacamfm.io import NamedCameras, write_cameras
+from quacamfm.io.named import cameras_from_arrays
+from quacamfm.methods import build_model, build_predictor
+from quacamfm.training.checkpoint import capture_rng, save_checkpoint
+from quacamfm.training.presets import get_preset
+
+pytest.importorskip("pycolmap", reason='needs the colmap extra: pip install "quacamfm[colmap]"')
+HW = (240, 320)
+
+
+def _checkpoint(run: Path) -> Path:
+    cfg = get_preset("tiny")
+    cfg.out_dir = str(run)
+    torch.manual_seed(0)
+    model = build_model(cfg.model)
+    state = {"step": 0, "data": {"epoch": 0, "batch_in_epoch": 0}, "model": model.state_dict(),
+             "ema": None, "optimizer": torch.optim.AdamW(model.parameters()).state_dict(),
+             "scheduler": None, "scaler": None, "rng": capture_rng()}
+    run.mkdir(parents=True)
+    save_checkpoint(run / "checkpoint.pt", state, cfg)
+    return run
+
+
+@pytest.fixture(scope="module")
+def scene(tmp_path_factory):
+    """5 rendered photos of a textured cube with their true cameras (transforms.json), plus a
+    blank sixth photo; and an untrained tiny flow checkpoint."""
+    torch.set_num_threads(1)
+    root = tmp_path_factory.mktemp("sfm_method")
+    images, _, R, t, f = render_views(5, hw=HW, span_deg=40.0)
+    folder = root / "photos"
+    (folder / "images").mkdir(parents=True)
+    names = []
+    for k, im in enumerate(images):
+        names.append(f"view{k}.png")
+        Image.fromarray(im).save(folder / "images" / names[-1])
+    n = len(names)
+    cams = cameras_from_arrays(R, t, np.full((n, 2), f), np.tile([HW[1] / 2, HW[0] / 2], (n, 1)),
+                               np.tile(HW, (n, 1)))
+    write_cameras(folder / "transforms.json", NamedCameras(names, cams), fmt="transforms")
+    return folder, _checkpoint(root / "run"), R
+
+
+def _rel_rot_err_deg(R_pred, R_true):
+    out = []
+    for a in range(len(R_true)):
+        for b in range(a + 1, len(R_true)):
+            M = (R_pred[b] @ R_pred[a].T).T @ (R_true[b] @ R_true[a].T)
+            out.append(np.degrees(np.arccos(np.clip((np.trace(M) - 1) / 2, -1, 1))))
+    return max(out)
+
+
+def test_sfm_method_poses_every_camera_by_geometry(scene):
+    folder, ckpt, R_true = scene
+    pred = build_predictor(f"quacamfm-sfm:{ckpt},matcher=sift,flow_k=2")
+    item = PhotoFolder(folder, image_size=pred.image_size)[0]
+    p = pred.predict(item, 1, torch.Generator().manual_seed(0))
+    assert p.valid.all()
+    info = p.extra["cameras_info"]
+    assert [d["provenance"] for d in info] == ["geometry"] * 5
+    assert all(d["inliers"] > 0 and d["points3D"] > 0 for d in info)
+    assert _rel_rot_err_deg(p.R_cam_from_world[0].double().numpy(), R_true) < 2.0
+    assert np.asarray(p.extra["focal_px"]).shape == (5, 2)
+
+
+def test_predict_exports_provenance_and_marks_a_flow_camera(scene, tmp_path):
+    folder, ckpt, _ = scene
+    photos = tmp_path / "photos"
+    (photos / "images").mkdir(parents=True)
+    for f in (folder / "images").iterdir():
+        (photos / "images" / f.name).write_bytes(f.read_bytes())
+    Image.fromarray(np.full((*HW, 3), 128, np.uint8)).save(photos / "images" / "view9.png")
+    out = tmp_path / "out"
+    res = predict_folder(photos, out, checkpoint=ckpt, progress=False, write_figures=False,
+                         methods=["quacamfm-sfm:" + str(ckpt) + ",matcher=sift,flow_k=2"])
+    assert res.runs[0].posed.all()  # every camera gets a pose
+    cams = json.loads((out / "cameras.json").read_text())["cameras"]
+    prov = {c["name"]: c["info"]["provenance"] for c in cams}
+    assert prov["view9.png"] == "flow"  # no match at all: placed by the flow, and marked
+    assert [prov[f"view{k}.png"] for k in range(5)] == ["geometry"] * 5
+    html = (out / "viewer.html").read_text()
+    data = json.loads(html.split('id="viewer-data">')[1].split("</script>")[0])
+    shown = {c["name"]: c["info"]["prov"] for c in data["cameras"]}
+    assert shown == prov  # the viewer marks the same provenance
+    facts = json.loads((out / "prediction.json").read_text())["methods"][0]["facts"]
+    assert facts["provenance_counts"]["flow"] == 1
