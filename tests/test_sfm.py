@@ -159,9 +159,13 @@ def test_self_calibration_recovers_the_focal():
             pairs.append((i, j))
     est = estimate_focal_ratio(F, pairs, [100] * len(F), hw)
     assert est.phi == pytest.approx(0.8, rel=1e-3)
-    # a fundamental matrix of rank 2 with two equal singular values for every focal: flat
-    flat = estimate_focal_ratio([np.diag([1.0, 1.0, 0.0])], [(0, 1)], [100],
-                                np.array([[1.0, 1.0]] * 2))
+    assert est.spread < 0.01 and est.rise > 0.1
+    # one pair: no redundancy, never trusted
+    assert estimate_focal_ratio(F[:1], pairs[:1], [100], hw).phi is None
+    # an essential matrix for every focal (principal point at the origin, E = diag(1, 1, 0)
+    # is unchanged by K = diag(f, f, 1)): a flat cost, no estimate
+    flat = estimate_focal_ratio([np.diag([1.0, 1.0, 0.0])] * 3, [(0, 1), (1, 2), (0, 2)],
+                                [100] * 3, np.array([[1e-9, 1e-9]] * 3))
     assert flat.phi is None
 
 

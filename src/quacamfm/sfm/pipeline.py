@@ -40,7 +40,7 @@ from quacamfm.matching import (
     select_pairs,
 )
 
-from .calibration import estimate_focal_ratio
+from .calibration import FocalEstimate, estimate_focal_ratio
 from .mapping import camera_intrinsics, run_mapper
 from .placement import place_by_prior, place_two_view, prior_agrees
 from .result import Provenance, SfmOptions, SfmResult
@@ -66,9 +66,9 @@ def _check_prior(prior: Any, n: int) -> tuple[np.ndarray, np.ndarray] | None:
     return R, t
 
 
-def _self_calibrate(ws: Workspace, pairs: list, unknown: np.ndarray) -> float | None:
-    """Shared focal ratio for the cameras in ``unknown`` (None if not determined); updates the
-    database cameras when found."""
+def _self_calibrate(ws: Workspace, pairs: list, unknown: np.ndarray) -> FocalEstimate:
+    """Shared focal ratio for the cameras in ``unknown`` (``phi`` None if not determined);
+    updates the database cameras when found."""
     n = len(ws.names)
     hw = np.array([[ws.camera(k).height, ws.camera(k).width] for k in range(n)], np.float64)
     known = np.array([np.nan if unknown[k] else camera_intrinsics(ws.camera(k))[0].mean()
@@ -77,7 +77,7 @@ def _self_calibrate(ws: Workspace, pairs: list, unknown: np.ndarray) -> float | 
     est = estimate_focal_ratio([p.F for p in use], [(p.i, p.j) for p in use],
                                [p.num_inliers for p in use], hw, known)
     if est.phi is None:
-        return None
+        return est
     done = set()
     for k in np.flatnonzero(unknown):
         cam = ws.camera(int(k))
@@ -90,7 +90,7 @@ def _self_calibrate(ws: Workspace, pairs: list, unknown: np.ndarray) -> float | 
         cam.has_prior_focal_length = True  # COLMAP then verifies pairs with E, not only F
         ws.db.update_camera(cam)
         done.add(cam.camera_id)
-    return est.phi
+    return est
 
 
 def reconstruct(
@@ -153,9 +153,10 @@ def reconstruct(
                            opts.seed)
         source = list(ws.camera_source)
         unknown = np.array([s == CameraGuess.GUESS for s in source])
-        phi = None
+        phi, focal_est = None, None
         if opts.self_calibrate and unknown.any() and geo:
-            phi = _self_calibrate(ws, geo, unknown)
+            focal_est = _self_calibrate(ws, geo, unknown)
+            phi = focal_est.phi
             if phi is not None:
                 source = ["self-calibrated" if u else s for s, u in zip(source, unknown,
                                                                           strict=True)]
@@ -197,6 +198,7 @@ def reconstruct(
             "num_pairs_verified": len(geo), "num_pairs_dropped_uncalibrated": dropped,
             "num_models": mapped.num_models, "prior_agrees": credible,
             "num_points3D": mapped.num_points3D, "focal_ratio_self_calibrated": phi,
+            "focal_estimate": None if focal_est is None else dataclasses.asdict(focal_est),
             "counts": None,
             "pairs": [{"i": p.i, "j": p.j, "config": p.config, "inliers": p.num_inliers,
                        "matches": len(matches.get((p.i, p.j), ())), "tri_angle_deg":
