@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from quacamfm.matching import Features, Matches, require
+from quacamfm.matching.images import load_image
 
 __all__ = ["Workspace", "CameraGuess"]
 
@@ -40,8 +41,6 @@ def _write_image(image: Any, folder: Path, k: int) -> tuple[str, Path | None]:
     """Write image ``k``; returns its name and the original path whose EXIF holds the focal
     when the written file lost it (oriented copies), else ``None``."""
     from PIL import Image, ImageOps
-
-    from quacamfm.matching.images import load_image
 
     if isinstance(image, str | Path):
         src = Path(image)
