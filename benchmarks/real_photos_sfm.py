@@ -40,10 +40,10 @@ import numpy as np
 import torch
 
 from quacamfm.data.photos import PhotoFolder
-from quacamfm.evaluation.predictors import build_predictor
 from quacamfm.evaluation.score import score_named
 from quacamfm.geometry.cameras import Cameras
 from quacamfm.io.named import NamedCameras
+from quacamfm.methods import build_predictor
 from quacamfm.utils import atomic_write_json, atomic_write_text
 
 DATA = Path("/work/shared/data/real")

@@ -19,11 +19,14 @@ from typing import Any
 
 import numpy as np
 
+from quacamfm.extras import MissingExtraError
+
 __all__ = ["Features", "Matches", "Matcher", "require", "MatcherUnavailable"]
 
 
-class MatcherUnavailable(ImportError):
-    """An optional package a matcher needs is not installed (the message says what to run)."""
+class MatcherUnavailable(MissingExtraError, ImportError):
+    """An optional package a matcher needs is not installed (the message says what to run; a
+    :class:`~quacamfm.extras.MissingExtraError`, so the command line reports it in one line)."""
 
 
 def require(module: str, extra: str = "matching", package: str | None = None) -> Any:
