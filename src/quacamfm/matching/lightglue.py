@@ -60,8 +60,12 @@ class LightGlueMatcher(Matcher):
         if features == "aliked":
             kw["detection_threshold"] = 0.0  # keep the top max_keypoints, not a score cut
         self._extractor = getattr(lg, cls_name)(**kw).eval().to(self.device)
-        self._glue = lg.LightGlue(None, input_dim=dim, filter_threshold=float(min_conf),
-                                  flash=False)
+        flash_sdp = torch.backends.cuda.flash_sdp_enabled()
+        try:  # upstream switches PyTorch's flash attention off for the whole process
+            self._glue = lg.LightGlue(None, input_dim=dim, filter_threshold=float(min_conf),
+                                      flash=False)
+        finally:  # (which changes the CPU attention kernel of every other model): restore
+            torch.backends.cuda.enable_flash_sdp(flash_sdp)
         n_layers = self._glue.conf.n_layers
 
         def rename(k: str) -> str:  # upstream's renaming of old checkpoints
