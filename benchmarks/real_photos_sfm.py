@@ -259,7 +259,7 @@ def main(argv: list[str] | None = None) -> int:
                           f"wall {row['wall_s']:.1f}s", flush=True)
                     atomic_write_json(res_path, {"command": " ".join(sys.argv),
                                                  "runs": results})
-    all_methods = sorted({k.split("/")[-1] for k in results})
+    all_methods = methods + sorted({k.split("/")[-1] for k in results} - set(methods))
     summary, table = summarise(results, sets, sizes, all_methods)
     atomic_write_json(res_path, {"command": " ".join(sys.argv), "runs": results,
                                  "summary": summary})

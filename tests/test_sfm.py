@@ -145,28 +145,24 @@ def test_self_calibration_recovers_the_focal():
     rng = np.random.default_rng(0)
     hw = np.array([[480.0, 640.0]] * 4)
     f_true = 0.8 * 640
-    K = np.array([[f_true, 0, 320], [0, f_true, 240], [0, 0, 1.0]])
-    Ki = np.linalg.inv(K)
-    F, pairs = [], []
-    Rs = [Rotation.from_rotvec(0.4 * rng.standard_normal(3)).as_matrix() for _ in range(4)]
-    Cs = [rng.standard_normal(3) for _ in range(4)]
-    for i in range(4):
-        for j in range(i + 1, 4):
-            Rji = Rs[j] @ Rs[i].T
-            tji = Rs[j] @ (Cs[i] - Cs[j])
-            tx = np.array([[0, -tji[2], tji[1]], [tji[2], 0, -tji[0]], [-tji[1], tji[0], 0]])
-            F.append(Ki.T @ tx @ Rji @ Ki)
-            pairs.append((i, j))
-    est = estimate_focal_ratio(F, pairs, [100] * len(F), hw)
-    assert est.phi == pytest.approx(0.8, rel=1e-3)
-    assert est.spread < 0.01 and est.rise > 0.1
-    # one pair: no redundancy, never trusted
-    assert estimate_focal_ratio(F[:1], pairs[:1], [100], hw).phi is None
-    # an essential matrix for every focal (principal point at the origin, E = diag(1, 1, 0)
-    # is unchanged by K = diag(f, f, 1)): a flat cost, no estimate
-    flat = estimate_focal_ratio([np.diag([1.0, 1.0, 0.0])] * 3, [(0, 1), (1, 2), (0, 2)],
-                                [100] * 3, np.array([[1e-9, 1e-9]] * 3))
-    assert flat.phi is None
+    X = rng.uniform([-3, -2, 2], [3, 2, 8], (300, 3))  # depth varies, fills the view
+    Rs = [Rotation.from_rotvec([0.0, 0.25 * (k - 1.5), 0.05 * k]).as_matrix() for k in range(4)]
+    Cs = [np.array([1.2 * (k - 1.5), 0.2 * k, 0.0]) for k in range(4)]
+
+    def project(R, C):
+        x = (X - C) @ R.T
+        uv = f_true * x[:, :2] / x[:, 2:] + np.array([320.0, 240.0])
+        return uv + 0.5 * rng.standard_normal(uv.shape)
+
+    views = [project(R, C) for R, C in zip(Rs, Cs, strict=True)]
+    pts = [(i, j, views[i], views[j]) for i in range(4) for j in range(i + 1, 4)]
+    est = estimate_focal_ratio(pts, hw)
+    assert est.phi is not None and abs(est.phi / 0.8 - 1) < 0.1  # within one grid step
+    # random "matches": no focal explains them, the guess is kept
+    noise = [(i, j, rng.uniform(0, 640, (100, 2)), rng.uniform(0, 640, (100, 2)))
+             for i, j, _, _ in pts[:3]]
+    assert estimate_focal_ratio(noise, hw).phi is None
+    assert estimate_focal_ratio([], hw).phi is None
 
 
 def test_alignment_helpers():

@@ -68,8 +68,8 @@ def _incremental_options(pycolmap: Any, opts: Any, n: int) -> Any:
     o.extract_colors = False
     o.multiple_models = True
     o.mapper.init_min_tri_angle = float(opts.init_min_tri_angle)
-    # focal lengths outside 0.3-3 x the longer side (fields of view of 160-19 degrees, the
-    # self-calibration's range) are bogus: COLMAP then drops the image (default 0.1-10)
+    # focal lengths outside 0.3-3 x the longer side (fields of view of about 160-19 degrees)
+    # are bogus: COLMAP then drops the image (its default range is 0.1-10)
     for holder in (o, o.mapper, o.triangulation):
         holder.min_focal_length_ratio, holder.max_focal_length_ratio = 0.3, 3.0
     o.mapper.num_threads = int(opts.num_threads)

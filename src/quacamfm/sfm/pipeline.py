@@ -8,8 +8,8 @@ for every camera.
 2. cameras: the caller's intrinsics (fixed), else EXIF focal lengths, else the guess
    ``focal_guess * longer side``; COLMAP groups images of one size and focal into one camera;
 3. two-view verification (pycolmap); where no focal is known, a shared focal ratio from the
-   verified fundamental matrices when well determined (:mod:`.calibration`), then verification
-   again with it;
+   essential-matrix inlier counts of the verified pairs when the data prefer one clearly
+   (:mod:`.calibration`), then verification again with it;
 4. mapping (pycolmap incremental or global mapper; bundle adjustment refines estimated
    intrinsics);
 5. cameras the mapper did not register: from two-view geometry with posed cameras
@@ -66,16 +66,22 @@ def _check_prior(prior: Any, n: int) -> tuple[np.ndarray, np.ndarray] | None:
     return R, t
 
 
-def _self_calibrate(ws: Workspace, pairs: list, unknown: np.ndarray) -> FocalEstimate:
-    """Shared focal ratio for the cameras in ``unknown`` (``phi`` None if not determined);
+def _self_calibrate(ws: Workspace, pairs: list, unknown: np.ndarray,
+                    features: Sequence[Features], matches: dict[tuple[int, int], Matches],
+                    opts: SfmOptions) -> FocalEstimate:
+    """Shared focal ratio for the cameras in ``unknown`` (``phi`` None: keep the guess);
     updates the database cameras when found."""
     n = len(ws.names)
     hw = np.array([[ws.camera(k).height, ws.camera(k).width] for k in range(n)], np.float64)
     known = np.array([np.nan if unknown[k] else camera_intrinsics(ws.camera(k))[0].mean()
                       for k in range(n)])
-    use = [p for p in pairs if p.F is not None and p.config in ("CALIBRATED", "UNCALIBRATED")]
-    est = estimate_focal_ratio([p.F for p in use], [(p.i, p.j) for p in use],
-                               [p.num_inliers for p in use], hw, known)
+    # all matches of the verified pairs: the F-inliers alone fit an E for almost any focal
+    pts = []
+    for p in sorted(pairs, key=lambda q: -q.num_inliers)[:10]:
+        m = matches[(p.i, p.j)]
+        pts.append((p.i, p.j, features[p.i].keypoints[m.idx_i], features[p.j].keypoints[m.idx_j]))
+    est = estimate_focal_ratio(pts, hw, known, guess=opts.focal_guess,
+                               max_error=opts.ransac_max_error, seed=opts.seed)
     if est.phi is None:
         return est
     done = set()
@@ -155,7 +161,7 @@ def reconstruct(
         unknown = np.array([s == CameraGuess.GUESS for s in source])
         phi, focal_est = None, None
         if opts.self_calibrate and unknown.any() and geo:
-            focal_est = _self_calibrate(ws, geo, unknown)
+            focal_est = _self_calibrate(ws, geo, unknown, features, matches, opts)
             phi = focal_est.phi
             if phi is not None:
                 source = ["self-calibrated" if u else s for s, u in zip(source, unknown,

@@ -35,8 +35,8 @@ class SfmOptions:
         camera_model: COLMAP model for estimated intrinsics.
         focal_guess: focal length guess in units of the longer image side (COLMAP's 1.2)
             where neither EXIF nor the caller gives it.
-        self_calibrate: estimate a shared focal-length ratio from the verified fundamental
-            matrices where no focal is known (:mod:`quacamfm.sfm.calibration`).
+        self_calibrate: estimate a shared focal-length ratio from the verified matches where
+            no focal is known (:mod:`quacamfm.sfm.calibration`).
         refine_intrinsics: let bundle adjustment refine estimated focal lengths (never given
             ones).
         drop_uncalibrated: where every focal length is known (given, EXIF or
@@ -47,7 +47,10 @@ class SfmOptions:
         ransac_max_error: RANSAC threshold in full-resolution pixels (COLMAP's 4).
         init_min_tri_angle: triangulation angle of the mapper's initial pair, degrees.
         exhaustive_max, neighbours, prior_neighbours: pair selection
-            (:func:`quacamfm.matching.select_pairs`).
+            (:func:`quacamfm.matching.select_pairs`): all pairs up to 12 images (66 pairs),
+            beyond that 6 retrieval partners per image; no pairs from the prior's viewing
+            directions by default (``prior_neighbours = 0``): on real photos the flow is near
+            chance, so its pairs would be random pairs, matched at a cost.
         num_threads, seed: COLMAP's.
     """
 
@@ -62,7 +65,7 @@ class SfmOptions:
     init_min_tri_angle: float = 16.0
     exhaustive_max: int = 12
     neighbours: int = 6
-    prior_neighbours: int = 2
+    prior_neighbours: int = 0
     num_threads: int = 1
     seed: int = 0
 

@@ -34,6 +34,7 @@ class PairGeometry:
         F: ``(3, 3)`` fundamental matrix, ``x_j^T F x_i = 0`` (pixels), or ``None``.
         R_j_from_i, t_j_from_i: relative pose (unit translation), or ``None``.
         tri_angle_deg: median triangulation angle of the inliers (COLMAP), degrees.
+        inlier_matches: ``(num_inliers, 2)`` keypoint indices ``[idx_i, idx_j]``.
     """
 
     i: int
@@ -44,6 +45,7 @@ class PairGeometry:
     R_j_from_i: np.ndarray | None
     t_j_from_i: np.ndarray | None
     tri_angle_deg: float
+    inlier_matches: np.ndarray | None = None
 
 
 def verify_pairs(ws: Workspace, min_inliers: int = 15, ransac_max_error: float = 4.0,
@@ -83,12 +85,14 @@ def verify_pairs(ws: Workspace, min_inliers: int = 15, ransac_max_error: float =
             t = t / norm if norm > 0 else None
             R = R if t is not None else None
         F = None if g.F is None else np.asarray(g.F, dtype=np.float64)
+        inl = np.asarray(g.inlier_matches, dtype=np.int64).reshape(-1, 2)
         if i > j:  # store as i < j
             i, j = j, i
             F = None if F is None else F.T
+            inl = inl[:, ::-1]
             if R is not None:
                 R, t = R.T, -R.T @ t
-        out.append(PairGeometry(i, j, _config_name(g), n_in, F, R, t, float(g.tri_angle)))
+        out.append(PairGeometry(i, j, _config_name(g), n_in, F, R, t, float(g.tri_angle), inl))
     return sorted(out, key=lambda p: (p.i, p.j))
 
 
