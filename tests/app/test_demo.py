@@ -7,6 +7,7 @@ from pathlib import Path
 
 import pytest
 import torch
+from tiny_run import untrained_run
 
 import quacamfm.app.assets as assets_mod
 from quacamfm.app.demo import run_demo, write_demo_sequences
@@ -18,21 +19,7 @@ torch.set_num_threads(1)
 
 @pytest.fixture(scope="module")
 def ckpt(tmp_path_factory) -> Path:
-    from quacamfm.methods import build_model
-    from quacamfm.training.checkpoint import capture_rng, save_checkpoint
-    from quacamfm.training.presets import get_preset
-
-    run = tmp_path_factory.mktemp("ck") / "run"
-    cfg = get_preset("tiny")
-    cfg.out_dir = str(run)
-    torch.manual_seed(0)
-    model = build_model(cfg.model)
-    state = {"step": 0, "data": {"epoch": 0, "batch_in_epoch": 0}, "model": model.state_dict(),
-             "ema": None, "optimizer": torch.optim.AdamW(model.parameters()).state_dict(),
-             "scheduler": None, "scaler": None, "rng": capture_rng()}
-    run.mkdir(parents=True)
-    save_checkpoint(run / "checkpoint.pt", state, cfg)
-    return run
+    return untrained_run(tmp_path_factory.mktemp("ck") / "run")
 
 
 def test_demo_sequences_are_seeded_and_carry_ground_truth(tmp_path):

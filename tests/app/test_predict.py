@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 import torch
 from PIL import Image
+from tiny_run import untrained_run
 
 from quacamfm.app.assets import default_checkpoint
 from quacamfm.app.demo import write_demo_sequences
@@ -26,23 +27,7 @@ torch.set_num_threads(1)
 def make_tiny_checkpoint(run_dir: Path, rotation_path: str = "slerp",
                          method: str = "quacamfm") -> Path:
     """Untrained tiny model written by the training checkpoint writer."""
-    from quacamfm.methods import build_model
-    from quacamfm.training.checkpoint import capture_rng, save_checkpoint
-    from quacamfm.training.presets import get_preset
-
-    cfg = get_preset("tiny")
-    cfg.out_dir = str(run_dir)
-    cfg.model.rotation_path = rotation_path
-    cfg.model.method = method
-    torch.manual_seed(0)
-    model = build_model(cfg.model)
-    opt = torch.optim.AdamW(model.parameters())
-    state = {"step": 0, "data": {"epoch": 0, "batch_in_epoch": 0}, "model": model.state_dict(),
-             "ema": None, "optimizer": opt.state_dict(), "scheduler": None, "scaler": None,
-             "rng": capture_rng()}
-    run_dir.mkdir(parents=True, exist_ok=True)
-    save_checkpoint(run_dir / "checkpoint.pt", state, cfg)
-    return run_dir
+    return untrained_run(run_dir, rotation_path=rotation_path, method=method)
 
 
 @pytest.fixture(scope="module")

@@ -31,6 +31,7 @@ import numpy as np
 import pytest
 import torch
 from PIL import Image
+from tiny_run import untrained_run
 
 import quacamfm
 from quacamfm.cli.main import main
@@ -54,25 +55,6 @@ class World:
     model: Path   # an exported checkpoint of run
 
 
-def _untrained_run(run: Path, **model) -> Path:
-    from quacamfm.methods import build_model
-    from quacamfm.training.checkpoint import capture_rng, save_checkpoint
-    from quacamfm.training.presets import get_preset
-
-    cfg = get_preset("tiny")
-    cfg.out_dir = str(run)
-    for k, v in model.items():
-        setattr(cfg.model, k, v)
-    torch.manual_seed(0)
-    m = build_model(cfg.model)
-    state = {"step": 0, "data": {"epoch": 0, "batch_in_epoch": 0}, "model": m.state_dict(),
-             "ema": None, "optimizer": torch.optim.AdamW(m.parameters()).state_dict(),
-             "scheduler": None, "scaler": None, "rng": capture_rng()}
-    run.mkdir(parents=True)
-    save_checkpoint(run / "checkpoint.pt", state, cfg)
-    return run
-
-
 @pytest.fixture(scope="session")
 def world(synth_root, tmp_path_factory) -> World:
     from quacamfm.app.demo import write_demo_sequences
@@ -81,7 +63,7 @@ def world(synth_root, tmp_path_factory) -> World:
     cache, run = root / "cache", root / "run"
     assert main(["train", "--preset", "tiny", "--data", str(synth_root), "--out", str(run),
                  "--steps", "3", "--set", f"feature_cache_dir={cache}"]) == 0
-    run_b = _untrained_run(root / "run_b", d_model=16, num_heads=2, ffn_dim=32)
+    run_b = untrained_run(root / "run_b", d_model=16, num_heads=2, ffn_dim=32)
     (photos,) = write_demo_sequences(root / "ph", num_sequences=1, num_frames=4, seed=3,
                                      image_hw=(48, 64))
     export = root / "export"

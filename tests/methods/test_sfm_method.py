@@ -5,37 +5,22 @@ provenance; a blank photo is placed by the flow and marked so."""
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
 from PIL import Image
 from sfm_scene import render_views
+from tiny_run import untrained_run
 
 from quacamfm.app.predict import predict_folder
 from quacamfm.data.photos import PhotoFolder
 from quacamfm.io import NamedCameras, write_cameras
 from quacamfm.io.named import cameras_from_arrays
-from quacamfm.methods import build_model, build_predictor
-from quacamfm.training.checkpoint import capture_rng, save_checkpoint
-from quacamfm.training.presets import get_preset
+from quacamfm.methods import build_predictor
 
 pytest.importorskip("pycolmap", reason='needs the colmap extra: pip install "quacamfm[colmap]"')
 HW = (240, 320)
-
-
-def _checkpoint(run: Path) -> Path:
-    cfg = get_preset("tiny")
-    cfg.out_dir = str(run)
-    torch.manual_seed(0)
-    model = build_model(cfg.model)
-    state = {"step": 0, "data": {"epoch": 0, "batch_in_epoch": 0}, "model": model.state_dict(),
-             "ema": None, "optimizer": torch.optim.AdamW(model.parameters()).state_dict(),
-             "scheduler": None, "scaler": None, "rng": capture_rng()}
-    run.mkdir(parents=True)
-    save_checkpoint(run / "checkpoint.pt", state, cfg)
-    return run
 
 
 @pytest.fixture(scope="module")
@@ -55,7 +40,7 @@ def scene(tmp_path_factory):
     cams = cameras_from_arrays(R, t, np.full((n, 2), f), np.tile([HW[1] / 2, HW[0] / 2], (n, 1)),
                                np.tile(HW, (n, 1)))
     write_cameras(folder / "transforms.json", NamedCameras(names, cams), fmt="transforms")
-    return folder, _checkpoint(root / "run"), R
+    return folder, untrained_run(root / "run"), R
 
 
 def _rel_rot_err_deg(R_pred, R_true):
