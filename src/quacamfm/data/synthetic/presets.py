@@ -9,11 +9,17 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, fields, replace
 
+from .procedural import HELDOUT_CAPTURES, PROCEDURAL_CATEGORIES, TRAIN_CAPTURES
 from .shapes import ALL_CATEGORIES, SEEN_CATEGORIES, UNSEEN_CATEGORIES
 
-__all__ = ["SYNTH_VERSION", "SynthPreset", "PRESETS", "get_preset"]
+__all__ = ["SYNTH_VERSION", "PROCEDURAL_VERSION", "SYNTH_KINDS", "SynthPreset", "PRESETS",
+           "get_preset"]
 
 SYNTH_VERSION = "1.0"
+#: version of the procedural generator (:mod:`.procedural`, the ``proc`` preset)
+PROCEDURAL_VERSION = "2.0"
+#: generator kinds: the 14 fixed categories of version 1.0, or procedural scenes (2.0)
+SYNTH_KINDS = ("categories", "procedural")
 
 
 @dataclass(frozen=True)
@@ -35,6 +41,15 @@ class SynthPreset:
         focal_ndc_range, fill_range, elevation_deg_range, sweep_turns_range: camera path
             distributions (see :func:`quacamfm.data.synthetic.trajectory.orbit_cameras`).
         low_quality_sweep_turns_range, low_quality_jitter: the same for poor captures.
+        kind: ``"categories"`` (version 1.0: the fixed categories of :mod:`.shapes`) or
+            ``"procedural"`` (version 2.0: the capture types of :mod:`.procedural`, a new
+            object or scene per sequence; the focal range and paths are the capture's own).
+        category_counts: ``((category, sequences), ...)`` overriding the per-category counts.
+        image_hw_choices: ``((H, W), ...)`` drawn per sequence (empty: ``image_hw``).
+        photometric: per-sequence photometric augmentation baked into the images (gamma,
+            contrast, brightness, saturation, blur, noise, per-frame exposure jitter) and a JPEG
+            quality drawn from ``jpeg_quality_range``.
+        unseen_test_only: every sequence of an unseen category is in the test split.
     """
 
     name: str
@@ -56,19 +71,37 @@ class SynthPreset:
     low_quality_sweep_turns_range: tuple[float, float] = (0.2, 0.45)
     low_quality_jitter: float = 3.0
     version: str = SYNTH_VERSION
+    kind: str = "categories"
+    category_counts: tuple = ()
+    image_hw_choices: tuple = ()
+    photometric: bool = False
+    jpeg_quality_range: tuple[int, int] = (55, 95)
+    unseen_test_only: bool = False
 
     def __post_init__(self) -> None:
-        H, W = self.image_hw
-        if H < 8 or W < 8:
-            raise ValueError(f"SynthPreset.image_hw={self.image_hw} must be at least 8x8")
+        if self.kind not in SYNTH_KINDS:
+            raise ValueError(f"SynthPreset.kind={self.kind!r} must be one of {SYNTH_KINDS}")
+        for H, W in (self.image_hw, *self.image_hw_choices):
+            if H < 8 or W < 8:
+                raise ValueError(f"SynthPreset image size {(H, W)} must be at least 8x8")
         if self.num_frames < 2:
             raise ValueError(f"SynthPreset.num_frames={self.num_frames} must be >= 2")
         for name in ("sequences_per_seen", "sequences_per_unseen"):
             if getattr(self, name) < 0:
                 raise ValueError(f"SynthPreset.{name}={getattr(self, name)} must be >= 0")
-        for c in (*self.seen_categories, *self.unseen_categories):
-            if c not in ALL_CATEGORIES:
-                raise ValueError(f"unknown synthetic category {c!r}; known: {list(ALL_CATEGORIES)}")
+        known = ALL_CATEGORIES if self.kind == "categories" else PROCEDURAL_CATEGORIES
+        for c in (*self.seen_categories, *self.unseen_categories,
+                  *(c for c, _ in self.category_counts)):
+            if c not in known:
+                raise ValueError(f"unknown synthetic category {c!r} for a {self.kind!r} preset; "
+                                 f"known: {list(known)}")
+        for c, n in self.category_counts:
+            if isinstance(n, bool) or not isinstance(n, int) or n < 0:
+                raise ValueError(f"SynthPreset.category_counts: {c!r} has {n!r} sequences")
+        lo, hi = self.jpeg_quality_range
+        if not 1 <= lo <= hi <= 100:
+            raise ValueError(f"SynthPreset.jpeg_quality_range={self.jpeg_quality_range} must "
+                             "satisfy 1 <= lo <= hi <= 100")
         if not (0.0 <= self.test_fraction and 0.0 <= self.val_fraction
                 and self.test_fraction + self.val_fraction < 1.0):
             raise ValueError(
@@ -87,12 +120,25 @@ class SynthPreset:
         return self.seen_categories + self.unseen_categories
 
     def sequences_for(self, category: str) -> int:
+        counts = dict(self.category_counts)
+        if category in counts:
+            return int(counts[category])
         return self.sequences_per_seen if category in self.seen_categories else (
             self.sequences_per_unseen
         )
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        """All fields; a version 1.0 (``"categories"``) preset leaves out the fields added with
+        version 2.0, so its ``synth_meta.json`` stays byte-identical to earlier releases."""
+        d = asdict(self)
+        if self.kind == "categories":
+            for k in _V2_FIELDS:
+                d.pop(k)
+        return d
+
+
+_V2_FIELDS = ("kind", "category_counts", "image_hw_choices", "photometric",
+              "jpeg_quality_range", "unseen_test_only")
 
 
 PRESETS: dict[str, SynthPreset] = {
@@ -126,6 +172,43 @@ PRESETS: dict[str, SynthPreset] = {
         sequences_per_seen=170,
         sequences_per_unseen=75,
     ),
+    # version 2.0 (procedural): a new object or scene per sequence, four capture types (object
+    # orbits, orbits inside rooms, forward-facing, walk-throughs), random materials, natural-image
+    # and procedural textures, lights, focal lengths and aspect ratios, photometric augmentation;
+    # plus a held-out renderer style (test split only). 24 frames per sequence.
+    "proc": SynthPreset(
+        name="proc",
+        image_hw=(144, 192),
+        num_frames=24,
+        seen_categories=TRAIN_CAPTURES,
+        unseen_categories=HELDOUT_CAPTURES,
+        sequences_per_seen=0,
+        sequences_per_unseen=0,
+        category_counts=(("proc_object", 800), ("proc_room", 250), ("proc_forward", 150),
+                         ("proc_walk", 300), ("heldout_object", 100)),
+        image_hw_choices=((144, 192), (192, 144), (160, 160), (135, 240), (150, 200)),
+        photometric=True,
+        low_quality_fraction=0.0,
+        unseen_test_only=True,
+        kind="procedural",
+        version=PROCEDURAL_VERSION,
+    ),
+    # the same generator at test scale (seconds)
+    "proc_tiny": SynthPreset(
+        name="proc_tiny",
+        image_hw=(48, 64),
+        num_frames=8,
+        seen_categories=TRAIN_CAPTURES,
+        unseen_categories=HELDOUT_CAPTURES,
+        sequences_per_seen=2,
+        sequences_per_unseen=2,
+        image_hw_choices=((48, 64), (64, 48)),
+        photometric=True,
+        low_quality_fraction=0.0,
+        unseen_test_only=True,
+        kind="procedural",
+        version=PROCEDURAL_VERSION,
+    ),
 }
 
 
@@ -147,12 +230,16 @@ def get_preset(preset: str | SynthPreset = "tiny", **overrides) -> SynthPreset:
     cats = overrides.pop("categories", None)
     if cats is not None:
         cats = list(dict.fromkeys(cats))
-        bad = [c for c in cats if c not in ALL_CATEGORIES]
+        proc = p.kind == "procedural"
+        known = PROCEDURAL_CATEGORIES if proc else ALL_CATEGORIES
+        bad = [c for c in cats if c not in known]
         if bad or not cats:
             raise ValueError(f"unknown synthetic categories {bad or cats}; known: "
-                             f"{list(ALL_CATEGORIES)}")
-        overrides["seen_categories"] = tuple(c for c in cats if c in SEEN_CATEGORIES)
-        overrides["unseen_categories"] = tuple(c for c in cats if c in UNSEEN_CATEGORIES)
+                             f"{list(known)}")
+        seen, unseen = ((TRAIN_CAPTURES, HELDOUT_CAPTURES) if proc
+                        else (SEEN_CATEGORIES, UNSEEN_CATEGORIES))
+        overrides["seen_categories"] = tuple(c for c in cats if c in seen)
+        overrides["unseen_categories"] = tuple(c for c in cats if c in unseen)
     n = overrides.pop("num_sequences", None)
     if n is not None and not (isinstance(n, int) and not isinstance(n, bool) and n >= 1):
         raise ValueError(f"num_sequences (--num-sequences) must be an integer >= 1 per "
@@ -164,6 +251,7 @@ def get_preset(preset: str | SynthPreset = "tiny", **overrides) -> SynthPreset:
     if n is not None:
         overrides["sequences_per_seen"] = int(n)
         overrides["sequences_per_unseen"] = int(n)
+        overrides["category_counts"] = ()
     known = {f.name for f in fields(SynthPreset)}
     bad = sorted(set(overrides) - known)
     if bad:
@@ -171,4 +259,7 @@ def get_preset(preset: str | SynthPreset = "tiny", **overrides) -> SynthPreset:
     for k in ("image_hw", "seen_categories", "unseen_categories"):
         if k in overrides:
             overrides[k] = tuple(overrides[k])
+    for k in ("category_counts", "image_hw_choices"):
+        if k in overrides:
+            overrides[k] = tuple(tuple(x) for x in overrides[k])
     return replace(p, **overrides)

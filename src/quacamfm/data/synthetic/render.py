@@ -35,6 +35,8 @@ __all__ = [
     "TEX_STRIPES",
     "TEX_CHECKER",
     "TEX_BLOBS",
+    "TEX_RINGS",
+    "ROOM_SURFACES",
     "Primitive",
     "Environment",
     "Scene",
@@ -43,6 +45,10 @@ __all__ = [
 
 BOX, ELLIPSOID, FRUSTUM = "box", "ellipsoid", "frustum"
 TEX_PLAIN, TEX_STRIPES, TEX_CHECKER, TEX_BLOBS = 0, 1, 2, 3
+#: concentric rings about the primitive's local origin (used only by the held-out style)
+TEX_RINGS = 4
+#: room surfaces, in the order of :attr:`Environment.room_tex`
+ROOM_SURFACES = ("floor", "ceiling", "-x", "+x", "-z", "+z")
 _KINDS = (BOX, ELLIPSOID, FRUSTUM)
 _EPS = 1e-4
 _INF = float("inf")
@@ -64,6 +70,10 @@ class Primitive:
         tex_freq: cycles per world unit.
         tex_axis: ``(3,)`` local stripe direction (unit).
         tex_waves: ``(3, 4)`` blob waves: rows ``(wx, wy, wz, phase)`` with unit ``w``.
+        image_tex: index of an image texture in :attr:`Scene.textures` (``-1``: none). The image
+            is projected along the local axis closest to the surface normal (tri-planar, nearest
+            texel, wrapped), ``image_scale`` repeats per world unit, and tinted by
+            ``0.5 + 0.5 color1``; it replaces ``texture``.
     """
 
     kind: str
@@ -76,6 +86,8 @@ class Primitive:
     tex_freq: float = 4.0
     tex_axis: tuple[float, float, float] = (0.0, 1.0, 0.0)
     tex_waves: tuple = ((1.0, 0.0, 0.0, 0.0), (0.0, 1.0, 0.0, 1.0), (0.0, 0.0, 1.0, 2.0))
+    image_tex: int = -1
+    image_scale: float = 1.0
 
     def __post_init__(self) -> None:
         if self.kind not in _KINDS:
@@ -127,6 +139,15 @@ class Environment:
     ``light_dir`` ``(3,)`` points *towards* the light (world, unit). ``backdrop_palette``
     ``(P, 3)`` colours the backdrop in ``P`` azimuthal panels starting at ``backdrop_offset``
     radians; ``horizon``/``zenith`` give its vertical gradient.
+
+    Optional (defaults reproduce the version 1.0 renderer bit for bit): ``light_color`` RGB of
+    the directional light and ``ambient_color`` of the ambient term; ``ground_tex`` /
+    ``backdrop_tex`` image textures (indices into :attr:`Scene.textures`, ``-1`` none) mixed into
+    the ground (``ground_tex_scale`` repeats per world unit) and the backdrop (wrapped around the
+    azimuth ``backdrop_tex_repeats`` times); ``room = (hx, hz, height)`` replaces the ground and
+    backdrop by the inside of the box ``[-hx, hx] x [0, height] x [-hz, hz]`` (the camera must be
+    inside), its six surfaces (:data:`ROOM_SURFACES`) textured by ``room_tex`` (image indices,
+    ``-1`` = the colour ``room_colors[k]``) at ``room_tex_scale`` repeats per world unit.
     """
 
     light_dir: tuple[float, float, float] = (0.3, 0.8, 0.5)
@@ -142,15 +163,33 @@ class Environment:
     zenith: tuple[float, float, float] = (0.4, 0.5, 0.7)
     backdrop_palette: tuple = ((0.8, 0.6, 0.5), (0.5, 0.7, 0.6), (0.6, 0.6, 0.8))
     backdrop_offset: float = 0.0
+    light_color: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    ambient_color: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    ground_tex: int = -1
+    ground_tex_scale: float = 0.5
+    backdrop_tex: int = -1
+    backdrop_tex_repeats: float = 2.0
+    room: tuple[float, float, float] | None = None
+    room_tex: tuple[int, ...] = (-1, -1, -1, -1, -1, -1)
+    room_colors: tuple = ((0.6, 0.55, 0.5), (0.9, 0.9, 0.88), (0.7, 0.7, 0.65),
+                          (0.65, 0.7, 0.7), (0.7, 0.65, 0.7), (0.72, 0.7, 0.6))
+    room_tex_scale: float = 0.5
 
 
 @dataclass(frozen=True)
 class Scene:
-    """An object (union of primitives) in an environment. World +Y is up, ground at ``y = 0``."""
+    """An object (union of primitives) in an environment. World +Y is up, ground at ``y = 0``.
+
+    ``textures``: image textures ``(T, T, 3)`` uint8 referenced by index from the primitives and
+    the environment (empty: none). ``groups``: primitive indices of separate objects (empty: one
+    object); rays are tested against a group only where they meet its bounding sphere, which
+    makes scenes of many small objects (rooms) cheap to render."""
 
     category: str
     primitives: tuple[Primitive, ...]
     env: Environment = field(default_factory=Environment)
+    textures: tuple = ()
+    groups: tuple = ()
 
     def aabb(self) -> tuple[np.ndarray, np.ndarray]:
         """World bounding box of the object ``(lo (3,), hi (3,))``."""
@@ -276,31 +315,47 @@ def _intersect(scene: Scene, o: torch.Tensor, d: torch.Tensor, dtype) -> dict[st
     object's bounding sphere are tested against the primitives.
     """
     M = d.shape[0]
-    c = torch.tensor(scene.center, dtype=dtype)
-    oc = o - c
-    b = (oc * d).sum(-1)
-    cc = (oc * oc).sum(-1) - (scene.radius * 1.01) ** 2
-    near = ((b * b - cc) >= 0) & ((b < 0) | (cc < 0))
-    sel = torch.nonzero(near.expand(M)).squeeze(1)
     out = {
         "t": torch.full((M,), _INF, dtype=dtype),
         "idx": torch.zeros(M, dtype=torch.long),
         "n": torch.zeros((M, 3), dtype=dtype),
         "p_local": torch.zeros((M, 3), dtype=dtype),
     }
-    if sel.numel() == 0:
-        return out
-    o_s = o if o.shape[0] == 1 else o[sel]
-    res = _intersect_all(scene, o_s, d[sel], dtype)
-    for k, v in res.items():
-        out[k][sel] = v
+    groups = scene.groups or (tuple(range(len(scene.primitives))),)
+    for group in groups:
+        if len(groups) == 1:
+            center, radius = scene.center, scene.radius
+        else:
+            boxes = [scene.primitives[i].aabb() for i in group]
+            lo = np.min([b[0] for b in boxes], axis=0)
+            hi = np.max([b[1] for b in boxes], axis=0)
+            center, radius = 0.5 * (lo + hi), float(0.5 * np.linalg.norm(hi - lo))
+        c = torch.tensor(center, dtype=dtype)
+        oc = o - c
+        b = (oc * d).sum(-1)
+        cc = (oc * oc).sum(-1) - (radius * 1.01) ** 2
+        near = ((b * b - cc) >= 0) & ((b < 0) | (cc < 0))
+        sel = torch.nonzero(near.expand(M)).squeeze(1)
+        if sel.numel() == 0:
+            continue
+        o_s = o if o.shape[0] == 1 else o[sel]
+        res = _intersect_all(scene, o_s, d[sel], dtype, group)
+        if len(groups) == 1:
+            for k, v in res.items():
+                out[k][sel] = v
+            continue
+        closer = res["t"] < out["t"][sel]
+        upd = sel[closer]
+        for k, v in res.items():
+            out[k][upd] = v[closer]
     return out
 
 
-def _intersect_all(scene: Scene, o: torch.Tensor, d: torch.Tensor, dtype) -> dict:
+def _intersect_all(scene: Scene, o: torch.Tensor, d: torch.Tensor, dtype,
+                   group: tuple[int, ...]) -> dict:
     ts, ns, ps, order = [], [], [], []
     for kind in _KINDS:
-        ids = [i for i, p in enumerate(scene.primitives) if p.kind == kind]
+        ids = [i for i in group if scene.primitives[i].kind == kind]
         if not ids:
             continue
         pk = _packed([scene.primitives[i] for i in ids], dtype)
@@ -332,14 +387,46 @@ def _tex_mask(kind, p, freq, axis, waves):
     w = waves[..., :3]  # (M, 3, 3)
     arg = two_pi * f * torch.einsum("mkj,mj->mk", w, p) + waves[..., 3]
     blobs = torch.sin(arg).sum(-1) > 0.4
+    rings = torch.sin(two_pi * f[:, 0] * p.norm(dim=-1)) > 0.2
     out = torch.zeros_like(stripes)
+    out = torch.where(kind == TEX_RINGS, rings, out)
     out = torch.where(kind == TEX_STRIPES, stripes, out)
     out = torch.where(kind == TEX_CHECKER, checker, out)
     out = torch.where(kind == TEX_BLOBS, blobs, out)
     return out.to(p.dtype)
 
 
-def _backdrop(d: torch.Tensor, env: Environment) -> torch.Tensor:
+def _lookup(atlas: torch.Tensor, tid: torch.Tensor | int, u: torch.Tensor,
+            v: torch.Tensor) -> torch.Tensor:
+    """Nearest texel of textures ``atlas (K, T, T, 3)`` at wrapped coordinates ``u, v (M,)``
+    (one period = one texture) of texture ``tid`` (``(M,)`` or an int) -> ``(M, 3)``."""
+    T = atlas.shape[1]
+    iu = torch.floor(u * T).long() % T
+    iv = torch.floor(v * T).long() % T
+    if isinstance(tid, int):
+        return atlas[tid][iv, iu]
+    return atlas[tid.clamp_min(0), iv, iu]
+
+
+def _atlas(scene: Scene, dtype: torch.dtype) -> torch.Tensor | None:
+    if not scene.textures:
+        return None
+    arr = np.stack([np.asarray(t, dtype=np.uint8) for t in scene.textures])
+    if arr.ndim != 4 or arr.shape[1] != arr.shape[2] or arr.shape[3] != 3:
+        raise ValueError(f"Scene.textures must be square (T, T, 3) images of one size, got "
+                         f"{arr.shape}")
+    return torch.from_numpy(arr).to(dtype) / 255.0
+
+
+def _need_atlas(atlas: torch.Tensor | None, idx: int, what: str) -> torch.Tensor:
+    if atlas is None or not 0 <= idx < atlas.shape[0]:
+        n = 0 if atlas is None else atlas.shape[0]
+        raise ValueError(f"{what}={idx} but the scene has {n} textures")
+    return atlas
+
+
+def _backdrop(d: torch.Tensor, env: Environment, atlas: torch.Tensor | None = None
+              ) -> torch.Tensor:
     dt = d.dtype
     up = d[:, 1].clamp(-1.0, 1.0)
     hor = torch.tensor(env.horizon, dtype=dt)
@@ -352,7 +439,48 @@ def _backdrop(d: torch.Tensor, env: Environment) -> torch.Tensor:
     panel = torch.floor(az / (2 * math.pi / P)).long() % P
     wall = (up < 0.35).to(dt)[:, None]
     band = (torch.sin(up * 40.0) > 0.6).to(dt)[:, None] * 0.15
-    return base * (1 - 0.6 * wall) + pal[panel] * 0.6 * wall - band * wall
+    wall_color = pal[panel]
+    if env.backdrop_tex >= 0:
+        atlas = _need_atlas(atlas, env.backdrop_tex, "Environment.backdrop_tex")
+        u = az / (2 * math.pi) * env.backdrop_tex_repeats
+        v = (0.35 - up) * env.backdrop_tex_repeats / math.pi
+        wall_color = 0.35 * wall_color + 0.65 * _lookup(atlas, env.backdrop_tex, u, v)
+    return base * (1 - 0.6 * wall) + wall_color * 0.6 * wall - band * wall
+
+
+def _room_hit(env: Environment, o: torch.Tensor, d: torch.Tensor, atlas: torch.Tensor | None):
+    """Rays from ``o (1, 3)`` inside the room box -> exit ``t (M,)``, inward normal ``(M, 3)``
+    and albedo ``(M, 3)`` of the room surface they meet."""
+    hx, hz, hh = (float(x) for x in env.room)
+    dt = d.dtype
+    lo = torch.tensor([-hx, 0.0, -hz], dtype=dt)
+    hi = torch.tensor([hx, hh, hz], dtype=dt)
+    if not bool(((o[0] > lo) & (o[0] < hi)).all()):
+        raise ValueError(f"camera centre {o[0].tolist()} is outside the room "
+                         f"[-{hx}, {hx}] x [0, {hh}] x [-{hz}, {hz}]")
+    dd = _safe(d)
+    t_axis = torch.where(dd > 0, (hi - o) / dd, (lo - o) / dd)  # (M, 3) exits per axis
+    t, axis = t_axis.min(dim=-1)
+    pos = (d.gather(-1, axis[:, None])[:, 0] > 0).long()
+    # surface index in ROOM_SURFACES: axis 1 -> floor (0) / ceiling (1); 0 -> -x / +x; 2 -> -z / +z
+    surf = torch.where(axis == 1, pos, torch.where(axis == 0, 2 + pos, 4 + pos))
+    n = torch.zeros_like(d)
+    n.scatter_(-1, axis[:, None], -torch.sign(d.gather(-1, axis[:, None])))
+    p = o + t[:, None] * d
+    u = torch.where(axis == 0, p[:, 2], p[:, 0])
+    v = torch.where(axis == 1, p[:, 2], -p[:, 1])
+    cols = torch.tensor(np.asarray(env.room_colors, dtype=np.float64), dtype=dt)
+    albedo = cols[surf]
+    tex = torch.tensor([int(x) for x in env.room_tex])
+    if bool((tex >= 0).any()):
+        for k in tex.tolist():
+            if k >= 0:
+                _need_atlas(atlas, k, "Environment.room_tex")
+        tid = tex[surf]
+        s = env.room_tex_scale
+        img = _lookup(atlas, tid, u * s, v * s)
+        albedo = torch.where((tid >= 0)[:, None], img * (0.6 + 0.4 * albedo), albedo)
+    return t, n, albedo
 
 
 @contextlib.contextmanager
@@ -413,11 +541,15 @@ def _render_view(scene: Scene, camera: Cameras, dtype: torch.dtype):
     o = C.to(dtype)[None]
     env = scene.env
 
+    atlas = _atlas(scene, dtype)
     hit = _intersect(scene, o, d, dtype)
     t_obj = hit["t"]
     dy = d[:, 1]
-    t_gnd = torch.where(dy < -1e-6, -o[0, 1] / _safe(dy), torch.full_like(dy, _INF))
-    t_gnd = torch.where(t_gnd > 0, t_gnd, torch.full_like(dy, _INF))
+    if env.room is not None:
+        t_gnd, n_room, albedo_room = _room_hit(env, o, d, atlas)
+    else:
+        t_gnd = torch.where(dy < -1e-6, -o[0, 1] / _safe(dy), torch.full_like(dy, _INF))
+        t_gnd = torch.where(t_gnd > 0, t_gnd, torch.full_like(dy, _INF))
     is_obj = t_obj < t_gnd
     is_gnd = (~is_obj) & torch.isfinite(t_gnd)
 
@@ -431,6 +563,19 @@ def _render_view(scene: Scene, camera: Cameras, dtype: torch.dtype):
     tw = torch.tensor(np.asarray([p.tex_waves for p in prim]), dtype=dtype)[hit["idx"]]
     m = _tex_mask(tk, hit["p_local"], tf, ta, tw)[:, None]
     albedo_obj = c1 * (1 - m) + c2 * m
+    itex = torch.tensor([p.image_tex for p in prim])[hit["idx"]]
+    if bool((itex >= 0).any()):
+        for k in sorted({p.image_tex for p in prim if p.image_tex >= 0}):
+            _need_atlas(atlas, k, "Primitive.image_tex")
+        Rk = torch.tensor(np.asarray([p.R_world_from_local for p in prim]), dtype=dtype)
+        n_l = torch.einsum("mji,mj->mi", Rk[hit["idx"]], hit["n"])  # local normal R^T n
+        ax = n_l.abs().argmax(dim=-1)
+        sc = torch.tensor([p.image_scale for p in prim], dtype=dtype)[hit["idx"]][:, None]
+        pl = hit["p_local"] * sc
+        u = torch.where(ax == 0, pl[:, 2], pl[:, 0])
+        v = torch.where(ax == 1, pl[:, 2], -pl[:, 1])
+        img = _lookup(atlas, itex, u, v)
+        albedo_obj = torch.where((itex >= 0)[:, None], img * (0.5 + 0.5 * c1), albedo_obj)
     n_obj = hit["n"]
     n_obj = torch.where(((n_obj * d).sum(-1) > 0)[:, None], -n_obj, n_obj)
 
@@ -451,8 +596,15 @@ def _render_view(scene: Scene, camera: Cameras, dtype: torch.dtype):
     albedo_gnd = albedo_gnd * (1 - 0.35 * gblob) + torch.tensor(env.ground_tint, dtype=dtype) * (
         0.35 * gblob
     )
+    if env.ground_tex >= 0:
+        _need_atlas(atlas, env.ground_tex, "Environment.ground_tex")
+        s = env.ground_tex_scale
+        albedo_gnd = 0.3 * albedo_gnd + 0.7 * _lookup(atlas, env.ground_tex, gx * s, gz * s)
+    n_bg = torch.tensor([0.0, 1.0, 0.0], dtype=dtype)
+    if env.room is not None:
+        albedo_gnd, n_bg = albedo_room, n_room
 
-    n = torch.where(is_obj[:, None], n_obj, torch.tensor([0.0, 1.0, 0.0], dtype=dtype))
+    n = torch.where(is_obj[:, None], n_obj, n_bg)
     albedo = torch.where(is_obj[:, None], albedo_obj, albedo_gnd)
     t_hit = torch.where(is_obj, t_obj, tg)
     lit = is_obj | is_gnd
@@ -466,12 +618,19 @@ def _render_view(scene: Scene, camera: Cameras, dtype: torch.dtype):
         ps = o + t_hit[sel, None] * d[sel] + 1e-3 * n[sel]
         sh = _intersect(scene, ps, L.expand(sel.numel(), 3).contiguous(), dtype)
         shadow[sel] = torch.where(torch.isfinite(sh["t"]), 0.0, 1.0).to(dtype)
-    shade = env.ambient + (1 - env.ambient) * ndl * shadow
-    color = albedo * shade[:, None]
+    if tuple(env.light_color) == (1.0, 1.0, 1.0) and tuple(env.ambient_color) == (1.0, 1.0, 1.0):
+        shade = env.ambient + (1 - env.ambient) * ndl * shadow
+        color = albedo * shade[:, None]
+    else:
+        lc = torch.tensor(env.light_color, dtype=dtype)
+        ac = torch.tensor(env.ambient_color, dtype=dtype)
+        color = albedo * (env.ambient * ac + (1 - env.ambient) * (ndl * shadow)[:, None] * lc)
 
-    bg = _backdrop(d, env)
+    bg = _backdrop(d, env, atlas)
     fog = (1.0 - torch.exp(-t_hit.clamp(max=1e6) / env.fog_dist))[:, None]
     fog = torch.where(is_obj[:, None], torch.zeros_like(fog), fog)
+    if env.room is not None:
+        fog = torch.zeros_like(fog)
     color = color * (1 - fog) + bg * fog
     color = torch.where(lit[:, None], color, bg)
 

@@ -15,7 +15,7 @@ import torch
 
 from quacamfm.geometry.cameras import Cameras
 
-__all__ = ["look_at", "orbit_cameras"]
+__all__ = ["look_at", "orbit_cameras", "smooth_signal"]
 
 
 def look_at(eye: np.ndarray, target: np.ndarray, roll: np.ndarray | float = 0.0) -> np.ndarray:
@@ -40,7 +40,7 @@ def look_at(eye: np.ndarray, target: np.ndarray, roll: np.ndarray | float = 0.0)
     return Rz @ R
 
 
-def _smooth(rng: np.random.Generator, s: np.ndarray, amp: float, n_waves: int = 2) -> np.ndarray:
+def smooth_signal(rng: np.random.Generator, s: np.ndarray, amp: float, n_waves: int = 2) -> np.ndarray:
     """A smooth random signal over ``s in [0, 1]`` with amplitude about ``amp``."""
     out = np.zeros_like(s)
     for _ in range(n_waves):
@@ -93,19 +93,19 @@ def orbit_cameras(
     az = a0 + direction * 2 * math.pi * turns * warp
     lo, hi = elevation_deg_range
     mid, half = rng.uniform(lo + 0.3 * (hi - lo), lo + 0.7 * (hi - lo)), 0.5 * (hi - lo)
-    el = mid + _smooth(rng, s, rng.uniform(0.3, 0.8) * half)
+    el = mid + smooth_signal(rng, s, rng.uniform(0.3, 0.8) * half)
     shake = math.radians(0.3) * jitter_scale
     az = az + rng.normal(0, shake, n_frames)
     el = np.radians(np.clip(el, lo, hi)) + rng.normal(0, shake, n_frames)
     el = np.clip(el, math.radians(lo), math.radians(hi))
-    dist = dist0 * (1.0 + _smooth(rng, s, rng.uniform(0.03, 0.1)))
+    dist = dist0 * (1.0 + smooth_signal(rng, s, rng.uniform(0.03, 0.1)))
     target = np.asarray(center, dtype=np.float64)[None] + np.stack(
-        [_smooth(rng, s, 0.04 * radius_obj * jitter_scale) for _ in range(3)], axis=1
+        [smooth_signal(rng, s, 0.04 * radius_obj * jitter_scale) for _ in range(3)], axis=1
     )
     eye = target + dist[:, None] * np.stack(
         [np.cos(el) * np.sin(az), np.sin(el), np.cos(el) * np.cos(az)], axis=1
     )
-    roll = _smooth(rng, s, math.radians(2.5) * jitter_scale) + rng.normal(0, shake, n_frames)
+    roll = smooth_signal(rng, s, math.radians(2.5) * jitter_scale) + rng.normal(0, shake, n_frames)
     R = look_at(eye, target, roll)
     t = -np.einsum("nij,nj->ni", R, eye)
     smin = min(H, W) / 2.0
