@@ -4,7 +4,7 @@
 extra          module                      used by
 =============  ==========================  =====================================
 ``colmap``     ``pycolmap``                the COLMAP baseline (``--method colmap``)
-``guidance``   ``cv2`` (OpenCV)            ``quacamfm-guided`` (SIFT matches)
+``guidance``   ``cv2`` (OpenCV)            ``quacamfm-guided``'s OpenCV SIFT path
 ``tensorboard`` ``torch.utils.tensorboard``  TensorBoard logging of ``train``
 =============  ==========================  =====================================
 

@@ -77,10 +77,11 @@ def test_missing_extra_is_named_before_any_work(monkeypatch, tmp_path):
         return real(name, *a, **k)
 
     monkeypatch.setattr(extras.importlib, "import_module", no_cv2)
-    # the checkpoint does not even exist: the extra is checked first
+    # the checkpoint does not even exist: the extra is checked first (the guided flow needs
+    # OpenCV only for its OpenCV SIFT path)
     with pytest.raises(extras.MissingExtraError,
                        match=r'quacamfm-guided.*pip install "quacamfm\[guidance\]"'):
-        build_predictor(f"quacamfm-guided:{tmp_path / 'missing'}")
+        build_predictor(f"quacamfm-guided:{tmp_path / 'missing'},matcher=opencv-sift")
 
 
 def test_cli_lists_the_catalog(capsys):

@@ -4,14 +4,21 @@ Each subcommand lives in its own module ``quacamfm.cli.<name>`` exposing
 ``add_parser(subparsers) -> argparse.ArgumentParser`` and ``run(args) -> int``.
 Register a new one by adding its module name to ``SUBCOMMANDS``. Every module is imported
 when the parser is built, so each keeps its heavy imports (torch models, pycolmap, cv2) inside
-its ``run`` function.
+its ``run`` function. This module sets ``OMP_WAIT_POLICY=PASSIVE`` (unless set) before
+anything loads OpenMP.
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
+
+# before torch or any other OpenMP library is loaded (it has no effect once libgomp is): idle
+# OpenMP threads sleep instead of spinning, which makes learned matching on a shared CPU much
+# faster; an explicit OMP_WAIT_POLICY in the environment wins
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 #: subcommand name -> module under ``quacamfm.cli``
 SUBCOMMANDS: dict[str, str] = {

@@ -2,7 +2,9 @@
 
 ``PhotoFolder(path)`` holds one item (index 0) with all N photos of the folder, sorted by
 file name, in the shared item format of :mod:`quacamfm.data.co3d`, plus ``"original_hw"``
-``(N, 2)`` (full-resolution H, W after EXIF orientation), ``"paths"`` (N str) and
+``(N, 2)`` (full-resolution H, W after EXIF orientation), ``"paths"`` (N str),
+``"crop_box_px"`` ``(N, 4)`` float64 (the square crop ``(x0, y0, x1, y1)`` in full-resolution
+pixels: crop pixel = ``(x - x0) * S / (x1 - x0)``, the map its intrinsics went through) and
 ``"focal_guessed"`` (bool: True when no ground-truth intrinsics were found).
 
 Reading rules:
@@ -281,6 +283,9 @@ class PhotoFolder(Dataset):
             }
         item["original_hw"] = ohw.float()
         item["paths"] = [str(p) for p in self.paths]
+        # the crop boxes (loaded-image pixels) in full-resolution pixels: the same per-axis
+        # scale as the intrinsics (to_loaded), so keypoints of the photos map exactly
+        item["crop_box_px"] = boxes / to_loaded.repeat(1, 2)
         item["focal_guessed"] = guessed
         return item
 

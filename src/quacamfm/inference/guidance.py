@@ -6,8 +6,11 @@ own sampler integrates (:meth:`quacamfm.models.pose_flow.PoseFlowModel.sample`,
 ``velocity_wrapper=``), not as a second sampler. Conventions: XYZW unit quaternions, OpenCV
 ``cam_from_world`` poses, pixel centres at ``(col + 0.5, row + 0.5)``.
 
-1. **Correspondences** (a :class:`~quacamfm.geometry.epipolar.MatchSet`, e.g. from
-   :func:`quacamfm.matching.opencv_sift.sift_matches`), once per sample.
+1. **Correspondences** (a :class:`~quacamfm.geometry.epipolar.MatchSet` in pixels of the
+   crops the model sees, whose intrinsics the item gives), once per sample: from the matcher
+   interface of :mod:`quacamfm.matching` (``matcher=``, XFeat + LighterGlue by default, run on
+   the full-resolution photos when the item names them) or from OpenCV SIFT on the crops
+   (:mod:`quacamfm.inference.guidance_matches`).
 2. **Epipolar error** (:func:`robust_sampson_loss`): the Sampson error of every match
    (:func:`quacamfm.geometry.epipolar.sampson_errors`) made robust with a Cauchy (default) or
    Huber function of scale ``scale_px``, averaged per pair, then over pairs (one number per
@@ -41,6 +44,8 @@ from quacamfm.geometry.epipolar import MatchSet, sampson_errors
 from quacamfm.geometry.quaternion import quat_to_rotmat
 from quacamfm.matching.opencv_sift import SiftConfig
 
+from .guidance_matches import check_guidance_matcher
+
 __all__ = [
     "GuidanceConfig",
     "robust_sampson_loss",
@@ -61,12 +66,16 @@ class GuidanceConfig:
     line_search: int = 6  # halvings tried per gradient step
     loss: str = "cauchy"  # "cauchy" or "huber"
     scale_px: float = 2.0  # robust scale of the epipolar distance, pixels
-    ratio: float = 0.8  # Lowe's ratio test
+    #: None: xfeat (quacamfm-sfm's default) when the matching extra is installed, else
+    #: opencv-sift (with a warning); or a name of guidance_matches.guidance_matcher_names()
+    matcher: str | None = None
+    originals: bool = True  # a matcher of quacamfm.matching runs on the full-resolution photos
+    ratio: float = 0.8  # Lowe's ratio test (opencv-sift)
     min_matches: int = 12  # a pair needs this many matches to contribute
-    max_matches: int = 256  # per pair, the best by ratio are kept
-    ransac: bool = True  # filter matches with a RANSAC fundamental matrix
+    max_matches: int = 256  # per pair, the best (by ratio, or the matcher's score) are kept
+    ransac: bool = True  # filter matches with a RANSAC fundamental matrix (crop pixels)
     ransac_px: float = 2.0
-    max_features: int = 1000  # SIFT key points per image
+    max_features: int = 1000  # SIFT key points per image (opencv-sift)
 
     def __post_init__(self) -> None:
         if int(self.last_steps) != self.last_steps or self.last_steps < 0:
@@ -87,6 +96,8 @@ class GuidanceConfig:
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"GuidanceConfig.{name} must be >= 1, got {getattr(self, name)!r}")
         self.min_matches = max(int(self.min_matches), 8 if self.ransac else 1)
+        if self.matcher is not None:
+            self.matcher = check_guidance_matcher(self.matcher)
 
     def sift(self) -> SiftConfig:
         """The matching part of the settings."""
@@ -242,8 +253,10 @@ def parse_guidance_options(arg: str) -> tuple[str, dict[str, Any]]:
             if word not in ("1", "0", "true", "false", "yes", "no"):
                 raise ValueError(f"guidance option {key} needs true or false, got {val!r}")
             out[key] = word in ("1", "true", "yes")
-        elif typ == "str":
+        elif typ in ("str", "str | None"):
             out[key] = val.strip()
+            if key == "matcher":
+                out[key] = check_guidance_matcher(out[key])
         else:
             try:
                 out[key] = int(val) if typ == "int" else float(val)
