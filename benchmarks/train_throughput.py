@@ -11,15 +11,20 @@
 The ``cpu`` preset is timed as it stands (bf16 autocast, fused AdamW), in float32 and in float32
 with the for-loop AdamW, in interleaved rounds (medians reported, and their ratio).
 
+``--tokens frame,patch,patch:2`` instead compares trunk token modes of the ``cpu`` preset as it
+stands (``ModelConfig.tokens``; ``patch:K`` sets ``patch_pool=K``), in interleaved rounds, and
+runs nothing else.
+
 Usage::
 
     python benchmarks/train_throughput.py [--steps 5] [--n 8] [--b 4] [--rounds 3] [--skip-paper]
-        [--skip-ddp]
+        [--skip-ddp] [--tokens frame,patch,patch:2]
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import socket
 import subprocess
@@ -46,9 +51,9 @@ def _batch(b: int, n: int, feat_dim: int | None, image_size: int | None, gen: to
 
 
 def bench_preset(name: str, steps: int, b: int, n: int, amp: str | None = None,
-                 fused: bool = True) -> float:
+                 fused: bool = True, model_over: dict | None = None) -> float:
     """Median step time of preset ``name`` (its own ``optim.amp`` unless ``amp`` is given; the
-    library's fused AdamW unless ``fused=False``)."""
+    library's fused AdamW unless ``fused=False``; ``model_over`` sets ``ModelConfig`` fields)."""
     from quacamfm.methods import build_model
     from quacamfm.training.presets import get_preset
     from quacamfm.training.trainer import amp_dtype, autocast_context, build_optimizer
@@ -56,6 +61,8 @@ def bench_preset(name: str, steps: int, b: int, n: int, amp: str | None = None,
     cfg = get_preset(name)
     if amp is not None:
         cfg.optim.amp = amp
+    if model_over:
+        cfg.model = dataclasses.replace(cfg.model, **model_over)
     if name == "paper":
         cfg.model.backbone_weights = "random"
         model = build_model(cfg.model, build_backbone=True)
@@ -84,7 +91,12 @@ def bench_preset(name: str, steps: int, b: int, n: int, amp: str | None = None,
         times.append(time.perf_counter() - t0)
     per_step = sorted(times[2:])[steps // 2]
     sps = b / per_step
-    print(f"{name:6s} preset, amp={cfg.optim.amp}, {'fused' if fused else 'for-loop'} AdamW: "
+    tokens = f"tokens={cfg.model.tokens}" + (
+        f" (patch_pool={cfg.model.patch_pool}, {model.net.num_patches} patches/frame)"
+        if cfg.model.tokens == "patch" else "")
+    params = sum(p.numel() for p in model.parameters() if p.requires_grad)
+    print(f"{name:6s} preset, {tokens}, {params / 1e6:.2f} M params, amp={cfg.optim.amp} "
+          f"({dtype}), {'fused' if fused else 'for-loop'} AdamW: "
           f"B={b} N={n} time_repeats={cfg.model.time_repeats}: median {per_step * 1000:.1f} "
           f"ms/step, {sps:.2f} samples/s, {sps * n:.1f} images/s "
           f"(threads={torch.get_num_threads()})")
@@ -125,6 +137,22 @@ def bench_ddp(steps: int) -> None:
                   f"median logged samples/s (global) {sorted(sps)[len(sps) // 2]:.1f}")
 
 
+def bench_tokens(modes: list[str], steps: int, b: int, n: int, rounds: int) -> None:
+    """Median step time (ms) of the ``cpu`` preset per token mode, over interleaved rounds."""
+    overs = {}
+    for mode in modes:
+        tok, _, pool = mode.partition(":")
+        overs[mode] = {"tokens": tok, "patch_pool": int(pool or 0)}
+    ms: dict[str, list[float]] = {m: [] for m in modes}
+    for _ in range(rounds):
+        for mode in modes:
+            ms[mode].append(1000.0 * b / bench_preset("cpu", steps, b, n, model_over=overs[mode]))
+    med = {m: sorted(v)[len(v) // 2] for m, v in ms.items()}
+    base = med[modes[0]]
+    print("cpu preset, median ms/step over rounds: " + ", ".join(
+        f"{m} {v:.0f} ({v / base:.2f}x)" for m, v in med.items()))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=5)
@@ -134,7 +162,13 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=3, help="rounds of the cpu-preset comparison")
     ap.add_argument("--skip-paper", action="store_true")
     ap.add_argument("--skip-ddp", action="store_true")
+    ap.add_argument("--tokens", default=None,
+                    help="only compare trunk token modes of the cpu preset: comma-separated "
+                         "'frame', 'patch', 'patch:K' (patch_pool=K)")
     args = ap.parse_args()
+    if args.tokens:
+        bench_tokens(args.tokens.split(","), args.steps, args.b, args.n, args.rounds)
+        return
     # the cpu preset as it stands, then without bf16 and with the for-loop AdamW of earlier
     # releases, interleaved so that the machine's load drifts alike over all three
     rates: dict[str, list[float]] = {"preset": [], "float32": [], "float32, for-loop": []}

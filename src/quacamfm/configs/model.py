@@ -12,10 +12,13 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
-__all__ = ["ModelConfig", "field_help", "ROTATION_PATHS"]
+__all__ = ["ModelConfig", "field_help", "ROTATION_PATHS", "TOKEN_MODES"]
 
 #: accepted values of ``ModelConfig.rotation_path``
 ROTATION_PATHS = ("slerp", "lerp")
+
+#: accepted values of ``ModelConfig.tokens``
+TOKEN_MODES = ("frame", "patch")
 
 
 def _f(default: Any, help: str) -> Any:  # noqa: A002 - mirrors argparse's name
@@ -54,6 +57,18 @@ class ModelConfig:
     num_heads: int = _f(8, "attention heads per layer (must divide d_model)")
     ffn_dim: int = _f(1024, "hidden size of the transformer feed-forward blocks")
     dropout: float = _f(0.0, "dropout inside the transformer")
+    tokens: str = _f(
+        "frame",
+        "trunk tokens: 'frame' = one token per frame (image feature + pose + time); 'patch' = "
+        "the g x g grid cells of every frame as tokens plus one camera token per frame (pose + "
+        "time), the num_layers layers alternating frame-wise and global attention (frame, "
+        "global, frame, ...; needs feature_grid >= 2 and num_layers >= 2)",
+    )
+    patch_pool: int = _f(
+        0,
+        "with tokens='patch': average-pool the g x g cells to k x k before tokenising (0 = all "
+        "g*g cells; k must divide feature_grid, e.g. 2 -> 4 patch tokens per frame)",
+    )
     # --- flow
     rotation_path: str = _f(
         "slerp", "rotation path: 'slerp' (QuacamFM, angular velocity) or 'lerp' (QuacamFM-lerp)"
@@ -84,6 +99,7 @@ class ModelConfig:
             )
         if not 0.0 <= self.dropout < 1.0:
             raise ValueError(f"ModelConfig.dropout must be in [0, 1), got {self.dropout}")
+        self._check_tokens()
         if self.method == "quacamfm-lerp":  # one identity: the QuacamFM model, lerp path
             self.method, self.rotation_path = "quacamfm", "lerp"
         if self.rotation_path not in ROTATION_PATHS:
@@ -97,6 +113,36 @@ class ModelConfig:
         for name in ("loss_w_omega", "loss_w_taudot", "loss_w_rot", "loss_w_trans"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"ModelConfig.{name} must be >= 0, got {getattr(self, name)}")
+
+    def _check_tokens(self) -> None:
+        if self.tokens not in TOKEN_MODES:
+            raise ValueError(
+                f"ModelConfig.tokens must be one of {TOKEN_MODES}, got {self.tokens!r}"
+            )
+        k = self.patch_pool
+        if isinstance(k, bool) or not isinstance(k, int) or k < 0:
+            raise ValueError(f"ModelConfig.patch_pool must be an integer >= 0, got {k!r}")
+        if self.tokens == "patch":
+            if self.feature_grid < 2:
+                raise ValueError(
+                    "ModelConfig.tokens='patch' needs feature_grid >= 2 (the patch tokens are the "
+                    f"cells of the g x g feature grid), got feature_grid={self.feature_grid}"
+                )
+            if self.num_layers < 2:
+                raise ValueError(
+                    "ModelConfig.tokens='patch' needs num_layers >= 2 (layer 0 attends within "
+                    f"each frame, layer 1 across frames), got num_layers={self.num_layers}"
+                )
+            if k and self.feature_grid % k:
+                raise ValueError(
+                    f"ModelConfig.patch_pool ({k}) must divide feature_grid "
+                    f"({self.feature_grid})"
+                )
+        elif k:
+            raise ValueError(
+                f"ModelConfig.patch_pool ({k}) applies only to tokens='patch', got "
+                f"tokens={self.tokens!r}"
+            )
 
     def backbone_kwargs(self) -> dict:
         """Keyword arguments of :func:`quacamfm.models.backbones.build_backbone` besides name,

@@ -131,7 +131,7 @@ class ModelPredictor(Predictor):
             feats = self.model.encode(images)  # (1, N, D)
             tok = self.model.net.frame_tokens(feats)
         n = feats.shape[1]
-        tok_k = tok.expand(k, n, tok.shape[-1]).contiguous()
+        tok_k = tok.expand(k, *tok.shape[1:]).contiguous()  # frame or patch tokens
         q, tau = PosePrior().sample((k, n), generator=generator)  # CPU generator, then move
         q, tau = q.to(self.device), tau.to(self.device)
         tt = torch.full((k,), 0.5, device=self.device)

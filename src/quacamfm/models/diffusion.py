@@ -31,7 +31,7 @@ from quacamfm.geometry.quaternion import quat_canonical_sign, rotmat_to_quat
 
 from .base import SampleOutput, geometry_precision, recanonicalize
 from .trunk import TrunkPoseModel
-from .velocity import FrameTokenTransformer, full_precision_dtype
+from .velocity import FrameTokenTransformer, full_precision_dtype, repeat_tokens
 
 __all__ = ["linear_beta_schedule", "DiffusionModel"]
 
@@ -81,9 +81,9 @@ class DiffusionModel(TrunkPoseModel):
 
     def denoise(self, tok: torch.Tensor, x: torch.Tensor, n: torch.Tensor) -> torch.Tensor:
         """Predicted noise ``(B, N, 7)`` at the noisy pose vector ``x (B, N, 7)`` and steps
-        ``n (B,)``, from the image tokens ``tok = net.frame_tokens(feats)`` ``(B, N, d_model)``
-        (computed once per sample and reused over the time repeats, the T steps and the
-        hypotheses)."""
+        ``n (B,)``, from the image tokens ``tok = net.frame_tokens(feats)`` ``(B, N, d_model)``,
+        or ``(B, N, P, d_model)`` with patch tokens (computed once per sample and reused over the
+        time repeats, the T steps and the hypotheses)."""
         t = n.to(x.dtype) / self.num_steps
         return self.net.forward_tokens(tok, x, t)["eps"].to(x.dtype)
 
@@ -111,7 +111,7 @@ class DiffusionModel(TrunkPoseModel):
         r = self.cfg.time_repeats
         B, N = feats.shape[:2]
         x0 = self.poses_to_state(R1, t1).repeat(r, 1, 1)
-        tok_r = self.trunk_inputs(feats).repeat(r, 1, 1)  # image tokens computed once
+        tok_r = repeat_tokens(self.trunk_inputs(feats), r)  # image tokens computed once
         gdev = generator.device
         n = torch.randint(0, self.num_steps, (r * B,), generator=generator, device=gdev)
         eps = torch.randn(r * B, N, self.pose_vector_dim, generator=generator, device=gdev,

@@ -46,7 +46,7 @@ from quacamfm.flow.solvers import DEFAULT_SOLVER, VelocityFn
 from quacamfm.geometry.quaternion import check_rotmat, quat_to_rotmat, rotmat_to_quat
 
 from .base import PoseModel, SampleOutput, geometry_precision, recanonicalize
-from .velocity import FrameTokenTransformer, full_precision_dtype
+from .velocity import FrameTokenTransformer, full_precision_dtype, repeat_tokens
 
 __all__ = ["PoseFlowModel"]
 
@@ -103,7 +103,8 @@ class PoseFlowModel(PoseModel):
         t: torch.Tensor | float,
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """:meth:`velocity` from precomputed image tokens ``tok = net.frame_tokens(feats)``
-        ``(B, N, d_model)`` (reused over time repeats, flow steps and hypotheses)."""
+        ``(B, N, d_model)``, or ``(B, N, P, d_model)`` with patch tokens (reused over time
+        repeats, flow steps and hypotheses)."""
         B, N = tok.shape[:2]
         if q_t.shape != (B, N, 4) or tau_t.shape != (B, N, 3):
             raise ValueError(
@@ -143,7 +144,7 @@ class PoseFlowModel(PoseModel):
         dev = feats.device
         dt = full_precision_dtype(feats.dtype)  # poses, paths and losses: >= float32
         r = self.cfg.time_repeats
-        tok_r = self.net.frame_tokens(feats).repeat(r, 1, 1)  # image tokens computed once
+        tok_r = repeat_tokens(self.net.frame_tokens(feats), r)  # image tokens computed once
         with geometry_precision(dev):
             R1 = batch["R_cam_from_world"].to(device=dev, dtype=dt)
             tau1 = batch["t_cam_from_world"].to(device=dev, dtype=dt)
@@ -219,7 +220,7 @@ class PoseFlowModel(PoseModel):
             raise TypeError("sample needs a torch.Generator (seeded by the caller)")
         K = self.check_feats(feats, num_hypotheses)
         B, N = feats.shape[:2]
-        # image tokens once for all steps and hypotheses: (B*K, N, d), row b*K + k
+        # image tokens once for all steps and hypotheses: (B*K, N, [P,] d), row b*K + k
         tok = self.net.frame_tokens(feats).repeat_interleave(K, dim=0)
         q0, tau0 = self.prior.sample(  # the state stays >= float32 under autocast
             (B * K, N), generator, dtype=full_precision_dtype(feats.dtype),

@@ -19,6 +19,30 @@ pre-norm ``nn.TransformerEncoder`` (no positional encoding: the frames are an un
 apart from the reference flag), then one MLP head per output. Any N >= 1 works; all samples of a
 batch share N, so no attention mask is used.
 
+**Patch tokens** (``cfg.tokens = "patch"``, VGGT-style alternating attention). The feature of a
+frame is the channel-major flattening of a ``g x g`` grid of ``C``-channel cells (``g =
+cfg.feature_grid``, ``D_feat = C g^2``, see ``models/backbones/wrapper.py``), so the same cached
+vector, standardised as above, is reshaped to the cells ``(g*g, C)`` (``cfg.patch_pool = k > 0``
+first averages the grid down to ``k x k``). A frame then has P patch tokens (P = g^2, or k^2)
+and one camera token:
+
+    ``patch_ij = Linear(LayerNorm(z_ij)) + pos_ij + [i = 0] ref``
+    ``camera_i = cam + [i = 0] ref + PoseMLP(pose_i) + TimeMLP(sinusoid(t))``
+
+(``pos`` a learnt embedding per patch index, ``ref`` the learnt reference-frame embedding, ``cam``
+the learnt camera-token embedding). The ``cfg.num_layers`` pre-norm encoder layers alternate
+**frame-wise** attention (the P + 1 tokens of each frame among themselves) and **global**
+attention (all N (P + 1) tokens of a sample), starting frame-wise: frame, global, frame, global
+for 4 layers (``num_layers`` counts single attention layers, so both modes have the same number
+of transformer layers and parameters up to the embeddings). The heads read the final-normed
+camera token of every frame. Only ``ref`` tells frame 0 apart: the outputs are equivariant to
+permutations of frames 1..N-1.
+
+:meth:`FrameTokenTransformer.frame_tokens` returns the image part only, ``(B, N, d_model)``
+(frame mode) or the patch tokens ``(B, N, P, d_model)`` (patch mode); both repeat along the batch
+with :func:`repeat_tokens` / ``repeat_interleave(K, dim=0)`` and go to
+:meth:`FrameTokenTransformer.forward_tokens`.
+
 QuacamFM (velocity field), the pose-regression and diffusion baselines all build this module,
 so they are compared at equal capacity.
 """
@@ -30,13 +54,14 @@ import math
 import torch
 from torch import nn
 
-from quacamfm.configs.model import ModelConfig
+from quacamfm.configs.model import TOKEN_MODES, ModelConfig
 
 __all__ = [
     "SinusoidalTimeEmbedding",
     "FrameTokenTransformer",
     "reference_indicator",
     "full_precision_dtype",
+    "repeat_tokens",
     "set_feature_statistics",
 ]
 
@@ -55,6 +80,24 @@ def reference_indicator(batch: int, n: int, like: torch.Tensor) -> torch.Tensor:
     ind = torch.zeros(batch, n, 1, dtype=like.dtype, device=like.device)
     ind[:, 0] = 1.0
     return ind
+
+
+def repeat_tokens(tok: torch.Tensor, repeats: int) -> torch.Tensor:
+    """``tok (B, ...)`` -> ``(repeats * B, ...)``, row ``r * B + b`` = ``tok[b]`` (``Tensor.repeat``
+    along the batch, for frame tokens ``(B, N, d)`` and patch tokens ``(B, N, P, d)`` alike)."""
+    return tok.repeat(int(repeats), *(1,) * (tok.ndim - 1))
+
+
+def _encoder_layer(cfg: ModelConfig) -> nn.TransformerEncoderLayer:
+    return nn.TransformerEncoderLayer(
+        d_model=cfg.d_model,
+        nhead=cfg.num_heads,
+        dim_feedforward=cfg.ffn_dim,
+        dropout=cfg.dropout,
+        activation="gelu",
+        batch_first=True,
+        norm_first=True,
+    )
 
 
 class SinusoidalTimeEmbedding(nn.Module):
@@ -82,7 +125,9 @@ class FrameTokenTransformer(nn.Module):
         feat_dim: size D_feat of the per-frame image feature.
         pose_dim: size P of the per-frame pose input (0: no pose input, e.g. pose regression).
         out_dims: head name -> output size, e.g. ``{"rot": 3, "trans": 3}``.
-        cfg: uses ``d_model``, ``num_layers``, ``num_heads``, ``ffn_dim``, ``dropout``.
+        cfg: uses ``d_model``, ``num_layers``, ``num_heads``, ``ffn_dim``, ``dropout``,
+            ``feature_standardize``, ``tokens`` (and for ``"patch"``: ``feature_grid``,
+            ``patch_pool``).
         use_time: add the time embedding (``forward`` then requires ``t``).
     """
 
@@ -108,30 +153,63 @@ class FrameTokenTransformer(nn.Module):
         if self.standardize:
             self.register_buffer("feat_mean", torch.zeros(feat_dim))
             self.register_buffer("feat_std", torch.ones(feat_dim))
-        self.feat_norm = nn.LayerNorm(feat_dim)
-        self.feat_proj = nn.Linear(feat_dim + 1, d)  # + reference indicator on the last channel
+        self.tokens = str(getattr(cfg, "tokens", "frame"))
+        if self.tokens not in TOKEN_MODES:
+            raise ValueError(f"cfg.tokens must be one of {TOKEN_MODES}, got {self.tokens!r}")
+        if self.tokens == "frame":
+            self.feat_norm = nn.LayerNorm(feat_dim)
+            self.feat_proj = nn.Linear(feat_dim + 1, d)  # + reference indicator, last channel
+        else:
+            self._init_patch_tokens(feat_dim, cfg)
         self.pose_embed = (
             nn.Sequential(nn.Linear(pose_dim, d), nn.GELU(), nn.Linear(d, d)) if pose_dim else None
         )
         self.time_embed = SinusoidalTimeEmbedding(d) if use_time else None
-        layer = nn.TransformerEncoderLayer(
-            d_model=d,
-            nhead=cfg.num_heads,
-            dim_feedforward=cfg.ffn_dim,
-            dropout=cfg.dropout,
-            activation="gelu",
-            batch_first=True,
-            norm_first=True,
-        )
-        self.encoder = nn.TransformerEncoder(
-            layer, cfg.num_layers, norm=nn.LayerNorm(d), enable_nested_tensor=False
-        )
+        if self.tokens == "frame":
+            self.encoder = nn.TransformerEncoder(
+                _encoder_layer(cfg), cfg.num_layers, norm=nn.LayerNorm(d),
+                enable_nested_tensor=False,
+            )
+        else:
+            # layer i attends within each frame (i even) or over the whole sample (i odd)
+            self.blocks = nn.ModuleList(_encoder_layer(cfg) for _ in range(cfg.num_layers))
+            self.final_norm = nn.LayerNorm(d)
         self.heads = nn.ModuleDict(
             {
                 name: nn.Sequential(nn.Linear(d, d), nn.GELU(), nn.Linear(d, size))
                 for name, size in self.out_dims.items()
             }
         )
+
+    def _init_patch_tokens(self, feat_dim: int, cfg: ModelConfig) -> None:
+        g = int(cfg.feature_grid)
+        if g < 2:
+            raise ValueError(f"tokens='patch' needs feature_grid >= 2, got {g}")
+        if cfg.num_layers < 2:
+            raise ValueError(f"tokens='patch' needs num_layers >= 2, got {cfg.num_layers}")
+        if feat_dim % (g * g):
+            raise ValueError(
+                f"tokens='patch' needs a feature of C * g * g values (C channels on the "
+                f"{g} x {g} grid): feat_dim {feat_dim} is not divisible by g*g = {g * g}"
+            )
+        k = int(getattr(cfg, "patch_pool", 0)) or g
+        if g % k:
+            raise ValueError(f"patch_pool ({k}) must divide feature_grid ({g})")
+        d = cfg.d_model
+        self.grid, self.patch_grid = g, k
+        self.channels = feat_dim // (g * g)
+        self.num_patches = k * k
+        self.feat_norm = nn.LayerNorm(self.channels)
+        self.feat_proj = nn.Linear(self.channels, d)
+        self.patch_pos = nn.Parameter(0.02 * torch.randn(self.num_patches, d))
+        self.ref_embed = nn.Parameter(0.02 * torch.randn(d))
+        self.camera_embed = nn.Parameter(0.02 * torch.randn(d))
+
+    def _ref_flag(self, n: int, like: torch.Tensor) -> torch.Tensor:
+        """``(N, 1)`` one-hot flag of frame 0."""
+        flag = torch.zeros(n, 1, dtype=like.dtype, device=like.device)
+        flag[0] = 1.0
+        return flag
 
     def set_feature_statistics(self, mean: torch.Tensor, std: torch.Tensor) -> None:
         """Set the per-dimension ``mean (D_feat,)`` and ``std (D_feat,)`` of the training features
@@ -152,6 +230,8 @@ class FrameTokenTransformer(nn.Module):
         """``feats (B, N, D_feat)`` -> image part of the frame tokens ``(B, N, d_model)``:
         ``Linear(concat(LayerNorm(z_i), ref_i))`` (``z_i`` the standardised feature with
         ``cfg.feature_standardize``, else ``feat_i``) with frame 0 flagged as the reference.
+        With ``cfg.tokens="patch"``: the patch tokens ``(B, N, P, d_model)``,
+        ``Linear(LayerNorm(z_ij)) + pos_j + [i = 0] ref`` (module docstring).
 
         It depends on the image features only, so callers that evaluate the network at many
         poses / times for the same images (time repeats in training, the steps and hypotheses
@@ -163,10 +243,35 @@ class FrameTokenTransformer(nn.Module):
         B, N, _ = feats.shape
         if N < 1:
             raise ValueError("feats has no frames (N = 0)")
-        if self.standardize:
+        if self.standardize:  # on the flat vector, before any reshape
             feats = (feats - self.feat_mean.to(feats)) / self.feat_std.to(feats)
+        if self.tokens == "patch":
+            return self._patch_tokens(feats)
         x = torch.cat([self.feat_norm(feats), reference_indicator(B, N, feats)], dim=-1)
         return self.feat_proj(x)
+
+    def _patch_tokens(self, z: torch.Tensor) -> torch.Tensor:
+        B, N, _ = z.shape
+        g, k, C = self.grid, self.patch_grid, self.channels
+        if k != g:  # average each (g/k x g/k) block of cells
+            z = z.reshape(B, N, C, k, g // k, k, g // k).mean(dim=(4, 6))
+        cells = z.reshape(B, N, C, k * k).transpose(-1, -2)  # (B, N, P, C), row-major cells
+        tok = self.feat_proj(self.feat_norm(cells)) + self.patch_pos
+        return tok + self._ref_flag(N, tok)[:, :, None] * self.ref_embed
+
+    def _patch_forward(self, tok: torch.Tensor, cam: torch.Tensor) -> torch.Tensor:
+        """Patch tokens ``(B, N, P, d)`` and camera tokens ``(B, N, d)`` -> final camera tokens
+        ``(B, N, d)`` after the alternating frame-wise / global layers."""
+        B, N, P, d = tok.shape
+        dt = torch.promote_types(tok.dtype, cam.dtype)
+        x = torch.cat([cam[:, :, None].to(dt), tok.to(dt)], dim=2)  # camera token first
+        T = P + 1
+        for i, layer in enumerate(self.blocks):
+            if i % 2 == 0:  # frame-wise: each frame's P + 1 tokens
+                x = layer(x.reshape(B * N, T, d))
+            else:  # global: all N (P + 1) tokens of the sample
+                x = layer(x.reshape(B, N * T, d))
+        return self.final_norm(x.reshape(B, N, T, d)[:, :, 0])
 
     def forward_tokens(
         self,
@@ -174,27 +279,35 @@ class FrameTokenTransformer(nn.Module):
         pose: torch.Tensor | None = None,
         t: torch.Tensor | None = None,
     ) -> dict[str, torch.Tensor]:
-        """Image tokens ``(B, N, d_model)`` from :meth:`frame_tokens` (+ pose and time) ->
-        ``{name: (B, N, out)}``."""
-        if tok.ndim != 3 or tok.shape[-1] != self.feat_proj.out_features:
-            raise ValueError(
-                f"tok must have shape (B, N, {self.feat_proj.out_features}), got {tuple(tok.shape)}"
-            )
-        B, N, _ = tok.shape
+        """Image tokens ``(B, N, d_model)`` (patch mode: ``(B, N, P, d_model)``) from
+        :meth:`frame_tokens` (+ pose and time) -> ``{name: (B, N, out)}``."""
+        d = self.feat_proj.out_features
+        if self.tokens == "patch":
+            if tok.ndim != 4 or tok.shape[2:] != (self.num_patches, d):
+                raise ValueError(f"tok must have shape (B, N, {self.num_patches}, {d}), got "
+                                 f"{tuple(tok.shape)}")
+        elif tok.ndim != 3 or tok.shape[-1] != d:
+            raise ValueError(f"tok must have shape (B, N, {d}), got {tuple(tok.shape)}")
+        B, N = tok.shape[:2]
         wdt = self.feat_proj.weight.dtype  # inputs in the weights' dtype; autocast lowers matmuls
+        if self.tokens == "patch":  # pose and time go to the camera token of every frame
+            cond = (self.camera_embed + self._ref_flag(N, self.ref_embed) * self.ref_embed)
+            cond = cond.expand(B, N, d)
+        else:
+            cond = tok
         if self.pose_embed is not None:
             if pose is None or pose.shape != (B, N, self.pose_dim):
                 got = None if pose is None else tuple(pose.shape)
                 raise ValueError(f"pose must have shape ({B}, {N}, {self.pose_dim}), got {got}")
-            tok = tok + self.pose_embed(pose.to(wdt))
+            cond = cond + self.pose_embed(pose.to(wdt))
         if self.time_embed is not None:
             if t is None or t.shape != (B,):
                 got = None if t is None else tuple(t.shape)
                 raise ValueError(f"t must have shape ({B},), got {got}")
             # the sinusoids see t at full precision (a bf16 t is off by up to 2e-3, i.e. by up
             # to 2 rad at the highest frequency); autocast lowers only the matrix products
-            tok = tok + self.time_embed(t.to(full_precision_dtype(wdt)))[:, None, :]
-        h = self.encoder(tok)
+            cond = cond + self.time_embed(t.to(full_precision_dtype(wdt)))[:, None, :]
+        h = self._patch_forward(tok, cond) if self.tokens == "patch" else self.encoder(cond)
         # outputs leave the network at (at least) float32, whatever autocast ran inside
         return {name: _full(head(h)) for name, head in self.heads.items()}
 

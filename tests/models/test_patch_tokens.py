@@ -1,0 +1,329 @@
+"""Tests of the patch-token trunk (``ModelConfig.tokens="patch"``): config validation, shapes,
+the cells read from the flat feature, frame permutation equivariance, the reference frame,
+token reuse, bf16, checkpoints, a toy learning run, and that the default (``"frame"``) trunk is
+unchanged."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+import torch.nn.functional as F
+from tiny_run import untrained_run
+
+from quacamfm.app.assets import default_checkpoint
+from quacamfm.configs.model import ModelConfig, field_help
+from quacamfm.geometry.canonical import to_reference_frame
+from quacamfm.geometry.quaternion import quat_to_rotmat
+from quacamfm.methods import CATALOG, build_predictor, get_method, load_checkpoint
+from quacamfm.models.velocity import FrameTokenTransformer, reference_indicator, repeat_tokens
+
+torch.set_num_threads(1)
+
+G, C = 4, 6  # feature grid and channels: D_feat = C * G * G
+D = C * G * G
+METHODS = ["quacamfm", "quacamfm-lerp", "posereg", "diffusion"]
+
+
+def patch_cfg(method: str = "quacamfm", **kw) -> ModelConfig:
+    base = dict(backbone="tiny_cnn", backbone_weights="random", d_model=32, num_layers=2,
+                num_heads=4, ffn_dim=64, image_size=32, feature_grid=G, feature_scales=(1.0,),
+                time_repeats=2, tokens="patch")
+    base.update(kw)
+    return get_method(method).model_config(ModelConfig(**base))
+
+
+def patch_model(method: str = "quacamfm", seed: int = 0, feat_dim: int = D, **kw):
+    torch.manual_seed(seed)
+    return CATALOG[method].model(patch_cfg(method, **kw), build_backbone=False,
+                                 feat_dim=feat_dim)
+
+
+def net_inputs(net: FrameTokenTransformer, B: int, N: int, seed: int = 0, dtype=torch.float32):
+    g = torch.Generator().manual_seed(seed)
+    feats = torch.randn(B, N, net.feat_dim, generator=g, dtype=dtype)
+    pose = torch.randn(B, N, net.pose_dim, generator=g, dtype=dtype) if net.pose_dim else None
+    t = torch.rand(B, generator=g, dtype=dtype) if net.use_time else None
+    return feats, pose, t
+
+
+def random_targets(B: int, N: int, seed: int = 0):
+    g = torch.Generator().manual_seed(seed)
+    q = torch.randn(B, N, 4, generator=g)
+    R = quat_to_rotmat(q / q.norm(dim=-1, keepdim=True))
+    R, t = to_reference_frame(R, torch.randn(B, N, 3, generator=g), ref=0)
+    return R.float(), t.float()
+
+
+# ---------------------------------------------------------------------------- config
+
+
+def test_config_fields_defaults_and_help():
+    cfg = ModelConfig()
+    assert (cfg.tokens, cfg.patch_pool) == ("frame", 0)
+    h = field_help()
+    assert "patch" in h["tokens"] and "divide" in h["patch_pool"]
+    c = ModelConfig(feature_grid=4, tokens="patch", patch_pool=2)
+    assert ModelConfig.from_dict(c.to_dict()) == c
+    # a saved config without the new keys (older checkpoints) takes the defaults
+    old = {k: v for k, v in ModelConfig().to_dict().items() if k not in ("tokens", "patch_pool")}
+    assert ModelConfig.from_dict(old) == ModelConfig()
+
+
+@pytest.mark.parametrize("kw,match", [
+    ({"tokens": "patch", "feature_grid": 1}, r"tokens='patch' needs feature_grid >= 2.*got "
+                                             r"feature_grid=1"),
+    ({"tokens": "patch", "feature_grid": 4, "num_layers": 1}, "num_layers >= 2"),
+    ({"tokens": "patch", "feature_grid": 4, "patch_pool": 3}, r"patch_pool \(3\) must divide "
+                                                              r"feature_grid \(4\)"),
+    ({"tokens": "frame", "feature_grid": 4, "patch_pool": 2}, "applies only to tokens='patch'"),
+    ({"tokens": "patch", "feature_grid": 4, "patch_pool": -1}, "patch_pool must be"),
+    ({"tokens": "patch", "feature_grid": 4, "patch_pool": True}, "patch_pool must be"),
+    ({"tokens": "cells"}, "tokens must be one of"),
+])
+def test_config_rejects_bad_token_settings(kw, match):
+    with pytest.raises(ValueError, match=match):
+        ModelConfig(**kw)
+
+
+def test_feature_size_must_be_channels_times_cells():
+    with pytest.raises(ValueError, match=r"feat_dim 50 is not divisible by g\*g = 16"):
+        FrameTokenTransformer(50, 0, {"x": 1}, patch_cfg(), use_time=False)
+
+
+# ---------------------------------------------------------------------------- shapes
+
+
+@pytest.mark.parametrize("method", METHODS)
+@pytest.mark.parametrize("B,N", [(1, 1), (2, 1), (1, 4), (3, 5)])
+def test_patch_shapes_loss_and_sampling(method, B, N):
+    m = patch_model(method)
+    net = m.net
+    assert net.tokens == "patch" and net.num_patches == G * G
+    feats, pose, t = net_inputs(net, B, N)
+    tok = net.frame_tokens(feats)
+    assert tok.shape == (B, N, G * G, 32)
+    out = net.forward_tokens(tok, pose, t)
+    assert set(out) == set(net.out_dims)
+    for name, v in out.items():
+        assert v.shape == (B, N, net.out_dims[name]) and v.dtype == torch.float32
+        assert torch.isfinite(v).all()
+    R, tr = random_targets(B, N)
+    loss, parts = m.compute_loss({"features": feats, "R_cam_from_world": R,
+                                  "t_cam_from_world": tr}, torch.Generator().manual_seed(1))
+    loss.backward()
+    assert torch.isfinite(loss)
+    assert all(p.grad is not None for n_, p in net.named_parameters()
+               if not (n_.startswith("pose_embed") and net.pose_embed is None))
+    s = m.sample(feats, 3, torch.Generator().manual_seed(2), steps=2)
+    assert s.R_cam_from_world.shape == (B, 3, N, 3, 3) and s.t_cam_from_world.shape == (B, 3, N, 3)
+    eye = torch.eye(3).expand(B, 3, 3, 3)
+    torch.testing.assert_close(s.R_cam_from_world[:, :, 0], eye, atol=1e-5, rtol=0)
+
+
+@pytest.mark.parametrize("pool,P", [(0, 16), (4, 16), (2, 4), (1, 1)])
+def test_patch_pool_gives_the_block_means_of_the_cells(pool, P):
+    net = patch_model(patch_pool=pool, feature_standardize=True).net
+    g = torch.Generator().manual_seed(0)
+    net.set_feature_statistics(torch.randn(D, generator=g), torch.rand(D, generator=g) + 0.5)
+    B, N = 2, 3
+    feats = torch.randn(B, N, D, generator=g)
+    tok = net.frame_tokens(feats)
+    assert net.num_patches == P and tok.shape == (B, N, P, 32)
+    # independent computation: standardise the flat vector, view as (C, g, g) channel-major,
+    # average-pool to k x k, cells row-major
+    z = (feats - net.feat_mean) / net.feat_std
+    k = pool or G
+    cells = F.avg_pool2d(z.reshape(B * N, C, G, G), G // k).reshape(B, N, C, P).transpose(-1, -2)
+    want = net.feat_proj(net.feat_norm(cells)) + net.patch_pos
+    want = want + reference_indicator(B, N, feats)[..., None] * net.ref_embed
+    torch.testing.assert_close(tok, want)
+    if pool == 0:  # exactly the reshape of the brief
+        torch.testing.assert_close(cells, z.view(B, N, C, G * G).transpose(-1, -2))
+
+
+# ---------------------------------------------------------------------------- symmetry
+
+
+@pytest.mark.parametrize("method", ["quacamfm", "posereg"])
+def test_equivariant_to_permutations_of_frames_1_to_n(method):
+    net = patch_model(method, patch_pool=2).net.double().eval()
+    feats, pose, t = net_inputs(net, 2, 5, dtype=torch.float64)
+    perm = torch.tensor([0, 3, 1, 4, 2])
+    with torch.no_grad():
+        out = net(feats, pose, t)
+        outp = net(feats[:, perm], None if pose is None else pose[:, perm], t)
+    for name in out:
+        torch.testing.assert_close(outp[name], out[name][:, perm], atol=1e-10, rtol=1e-8)
+
+
+@pytest.mark.parametrize("method", ["quacamfm", "posereg"])
+def test_frame_0_is_the_reference(method):
+    net = patch_model(method).net.double().eval()
+    feats, pose, t = net_inputs(net, 2, 4, dtype=torch.float64)
+    swap = torch.tensor([2, 1, 0, 3])
+    with torch.no_grad():
+        out = net(feats, pose, t)
+        outs = net(feats[:, swap], None if pose is None else pose[:, swap], t)
+    for name in out:  # not merely the swapped outputs: the new frame 0 is the reference
+        assert (outs[name] - out[name][:, swap]).abs().amax() > 1e-3, name
+
+
+def test_frames_see_each_other_through_the_global_layers():
+    net = patch_model("posereg").net.eval()
+    feats, _, _ = net_inputs(net, 1, 3)
+    feats2 = feats.clone()
+    feats2[0, 2] += torch.randn(D, generator=torch.Generator().manual_seed(5))  # frame 2 only
+    with torch.no_grad():
+        a, b = net(feats)["rot"], net(feats2)["rot"]
+    assert (a[0, 1] - b[0, 1]).abs().amax() > 1e-4  # frame 1's output moves
+
+
+# ---------------------------------------------------------------------------- reuse, bf16
+
+
+@pytest.mark.parametrize("method", ["quacamfm", "diffusion"])
+def test_patch_tokens_reused_over_repeats_and_hypotheses(method):
+    m = patch_model(method).eval()
+    net = m.net
+    feats, pose, t = net_inputs(net, 2, 3)
+    tok = net.frame_tokens(feats)
+    rep = repeat_tokens(tok, 3)
+    assert rep.shape == (6, 3, G * G, 32)
+    torch.testing.assert_close(rep, net.frame_tokens(feats.repeat(3, 1, 1)))
+    torch.testing.assert_close(tok.repeat_interleave(2, dim=0),
+                               net.frame_tokens(feats.repeat_interleave(2, dim=0)))
+    with torch.no_grad():
+        a = net.forward_tokens(rep, pose.repeat(3, 1, 1), t.repeat(3))
+        b = net(feats.repeat(3, 1, 1), pose.repeat(3, 1, 1), t.repeat(3))
+    for k in a:
+        torch.testing.assert_close(a[k], b[k])
+    # a frame-mode (B, N, d) tensor is refused by a patch trunk
+    with pytest.raises(ValueError, match=r"tok must have shape \(B, N, 16, 32\)"):
+        net.forward_tokens(tok[:, :, 0], pose, t)
+
+
+def test_patch_trunk_under_bf16_autocast():
+    m = patch_model("quacamfm", feature_standardize=True)
+    net = m.net
+    feats, pose, t = net_inputs(net, 2, 4)
+    with torch.no_grad():
+        ref = net(feats, pose, t)
+    R, tr = random_targets(2, 4)
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        out = net(feats, pose, t)
+        loss, _ = m.compute_loss({"features": feats, "R_cam_from_world": R,
+                                  "t_cam_from_world": tr}, torch.Generator().manual_seed(0))
+    loss.backward()
+    for k in ref:
+        assert out[k].dtype == torch.float32
+        torch.testing.assert_close(out[k], ref[k], atol=0.1, rtol=0.1)
+    assert all(p.grad is not None and p.grad.dtype == torch.float32
+               for p in net.parameters() if p.requires_grad)
+
+
+# ---------------------------------------------------------------------------- default, ckpt
+
+
+def _old_frame_forward(net: FrameTokenTransformer, feats, pose, t):
+    """The frame trunk as it was before patch tokens existed (its formula, written out)."""
+    B, N, _ = feats.shape
+    if net.standardize:
+        feats = (feats - net.feat_mean) / net.feat_std
+    ref = torch.zeros(B, N, 1)
+    ref[:, 0] = 1.0
+    tok = net.feat_proj(torch.cat([net.feat_norm(feats), ref], dim=-1))
+    if net.pose_embed is not None:
+        tok = tok + net.pose_embed(pose)
+    if net.time_embed is not None:
+        tok = tok + net.time_embed(t)[:, None, :]
+    h = net.encoder(tok)
+    return {name: head(h) for name, head in net.heads.items()}
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_default_trunk_is_the_frame_trunk_unchanged(method):
+    m = patch_model(method, tokens="frame", feature_grid=2, feature_standardize=True)
+    net = m.net.eval()
+    assert net.tokens == "frame"
+    names = {k.split(".")[0] for k in net.state_dict()}
+    assert names <= {"feat_mean", "feat_std", "feat_norm", "feat_proj", "pose_embed",
+                     "time_embed", "encoder", "heads"}
+    assert net.feat_proj.in_features == D + 1
+    g = torch.Generator().manual_seed(0)
+    net.set_feature_statistics(torch.randn(D, generator=g), torch.rand(D, generator=g) + 0.5)
+    feats, pose, t = net_inputs(net, 2, 3)
+    with torch.no_grad():
+        got, want = net(feats, pose, t), _old_frame_forward(net, feats, pose, t)
+    for k in want:
+        assert torch.equal(got[k], want[k]), k
+
+
+def test_shipped_frame_checkpoint_loads_strictly():
+    """The embedded checkpoint was written before patch tokens: it loads (strictly) into the
+    default trunk."""
+    try:
+        path = default_checkpoint()
+    except FileNotFoundError:
+        pytest.skip("no embedded checkpoint")
+    model, cfg = load_checkpoint(path, build_backbone=False)
+    assert cfg.model.tokens == "frame" and model.net.tokens == "frame"
+
+
+def test_patch_checkpoint_round_trip(tmp_path):
+    run = untrained_run(tmp_path / "run", tokens="patch", feature_grid=2, num_layers=2,
+                        patch_pool=1)
+    model, cfg = load_checkpoint(run, build_backbone=False)
+    assert (cfg.model.tokens, cfg.model.patch_pool) == ("patch", 1)
+    assert model.net.tokens == "patch" and model.net.num_patches == 1
+    torch.manual_seed(0)
+    fresh = CATALOG["quacamfm"].model(cfg.model, build_backbone=False).eval()
+    sd = model.state_dict()
+    assert sd.keys() == fresh.state_dict().keys()
+    for k, v in fresh.state_dict().items():
+        assert torch.equal(sd[k], v), k
+    feats, pose, t = net_inputs(model.net, 1, 3)
+    with torch.no_grad():
+        a, b = model.net(feats, pose, t), fresh.net(feats, pose, t)
+    for k in a:
+        assert torch.equal(a[k], b[k])
+
+
+@pytest.mark.parametrize("method", ["quacamfm", "diffusion"])
+def test_patch_checkpoint_predicts_and_times_its_parts(method, tmp_path):
+    """The predictor's per-part timing expands the precomputed tokens over K hypotheses."""
+    run = untrained_run(tmp_path / method, tokens="patch", feature_grid=2, num_layers=2,
+                        method=method)
+    pred = build_predictor(f"{method}:{run}", steps=2)
+    item = {"images": torch.rand(3, 3, 32, 32), "R_cam_from_world": torch.eye(3).repeat(3, 1, 1)}
+    p = pred.predict(item, 2, torch.Generator().manual_seed(1))
+    assert p.R_cam_from_world.shape[-3:] == (3, 3, 3) and p.valid.all()
+    floor = pred.floor_parts(item, 2, torch.Generator().manual_seed(1))
+    assert floor["velocity_s"] >= 0
+
+
+# ---------------------------------------------------------------------------- learning
+
+
+def test_patch_trunk_learns_a_toy_scene():
+    """Like tests/models/test_models_learn.py, with patch tokens: features that encode the
+    cameras (a random linear map of the pose) on a 2 x 2 grid of 6 channels; the loss falls."""
+    S, N, g_, c_ = 16, 3, 2, 6
+    gen = torch.Generator().manual_seed(0)
+    q = torch.randn(S, N, 4, generator=gen)
+    R = quat_to_rotmat(q / q.norm(dim=-1, keepdim=True))
+    R, t = to_reference_frame(R, torch.randn(S, N, 3, generator=gen), ref=0)
+    R, t = R.float(), t.float()
+    W = torch.randn(12, c_ * g_ * g_, generator=gen) / 12 ** 0.5
+    feats = torch.cat([R.flatten(-2), t], -1) @ W
+    m = patch_model("quacamfm", feat_dim=c_ * g_ * g_, feature_grid=g_, time_repeats=4)
+    opt = torch.optim.Adam(m.parameters(), lr=3e-3)
+    batch = {"features": feats, "R_cam_from_world": R, "t_cam_from_world": t}
+    losses = []
+    for _ in range(120):
+        loss, _ = m.compute_loss(batch, gen)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        losses.append(float(loss.detach()))
+    first, last = sum(losses[:10]) / 10, sum(losses[-10:]) / 10
+    assert last < 0.7 * first, (first, last)
