@@ -23,7 +23,8 @@ ambient term of 0.2..0.5; random focal lengths (per sequence) and image aspect r
 Held-out renderer style (the *unseen* category ``heldout_object``, test split only, never in
 training): its own shape family (tubes: chains of 7..12 cone-frustum segments with ball joints
 along an arch, a helix or a random smooth walk), its own texture family (the ``heldout``
-natural images and concentric rings, a pattern no training style uses) and its own lighting
+natural images and concentric rings, a pattern no training style uses; value noise in random
+colours is the one pattern both families share) and its own lighting
 (strongly coloured, low light from 8..25 degrees of elevation, dim coloured ambient).
 
 World +Y is up, the floor is ``y = 0``, cameras are OpenCV ``cam_from_world``.
@@ -75,10 +76,10 @@ class _Pool:
     """The image textures of one scene (indices into ``Scene.textures``)."""
 
     def __init__(self, rng: np.random.Generator, family: str) -> None:
-        self.rng, self.family, self.images = rng, family, []
+        self.rng, self.family, self.images, self.sources = rng, family, [], []
 
     def add(self, p_image: float = 0.6) -> int:
-        self.images.append(random_texture(self.rng, self.family, p_image))
+        self.images.append(random_texture(self.rng, self.family, p_image, self.sources))
         return len(self.images) - 1
 
 
@@ -384,8 +385,7 @@ def _wall_objects(rng: np.random.Generator, pool: _Pool, room: _Room, keep_out: 
     return objs
 
 
-def _scene_object(rng, image_hw, n, heldout):
-    pool = _Pool(rng, "heldout" if heldout else "train")
+def _scene_object(rng, pool, image_hw, n, heldout):
     prims = (_normalised(_tube(rng, pool), rng.uniform(0.5, 0.9), rng.uniform(0, 2 * math.pi))
              if heldout else _object(rng, pool, rng.uniform(0.5, 0.9)))
     env = _outdoor_env(rng, pool, heldout)
@@ -397,8 +397,7 @@ def _scene_object(rng, image_hw, n, heldout):
     return scene, cams, info
 
 
-def _scene_room(rng, image_hw, n):
-    pool = _Pool(rng, "train")
+def _scene_room(rng, pool, image_hw, n):
     room = _Room(rng.uniform(2.5, 4.5), rng.uniform(2.5, 4.5), rng.uniform(2.4, 3.4))
     objs = []
     for _ in range(int(rng.integers(1, 4))):
@@ -423,8 +422,7 @@ def _scene_room(rng, image_hw, n):
     return scene, cams, info
 
 
-def _scene_forward(rng, image_hw, n):
-    pool = _Pool(rng, "train")
+def _scene_forward(rng, pool, image_hw, n):
     room = _Room(rng.uniform(2.0, 4.0), rng.uniform(2.5, 4.5), rng.uniform(2.4, 3.4))
     objs = []
     for _ in range(int(rng.integers(2, 7))):
@@ -457,8 +455,7 @@ def _scene_forward(rng, image_hw, n):
     return scene, _cameras(R, eye, f, image_hw), {"focal_ndc": float(f), "spread": [sx, sy]}
 
 
-def _scene_walk(rng, image_hw, n):
-    pool = _Pool(rng, "train")
+def _scene_walk(rng, pool, image_hw, n):
     room = _Room(rng.uniform(1.8, 3.0), rng.uniform(3.5, 6.0), rng.uniform(2.4, 3.2))
     keep = room.hx - 1.0
     prims, groups = _grouped(_wall_objects(rng, pool, room, keep + 0.3, int(rng.integers(3, 8))))
@@ -485,16 +482,20 @@ def procedural_sequence(category: str, rng: np.random.Generator, num_frames: int
                         image_hw: tuple[int, int]) -> tuple[Scene, Cameras, dict]:
     """Draw one procedural scene and its ``num_frames`` cameras (see the module docstring).
 
-    Returns ``(scene, cameras (N,), info)``; everything is a function of ``rng``'s state."""
-    if category == "proc_object":
-        return _scene_object(rng, image_hw, num_frames, heldout=False)
-    if category == "heldout_object":
-        return _scene_object(rng, image_hw, num_frames, heldout=True)
-    if category == "proc_room":
-        return _scene_room(rng, image_hw, num_frames)
-    if category == "proc_forward":
-        return _scene_forward(rng, image_hw, num_frames)
-    if category == "proc_walk":
-        return _scene_walk(rng, image_hw, num_frames)
-    raise ValueError(f"unknown procedural category {category!r}; known: "
-                     f"{list(PROCEDURAL_CATEGORIES)}")
+    Returns ``(scene, cameras (N,), info)``; everything is a function of ``rng``'s state.
+    ``info["texture_sources"]`` names the origin of every image texture of the scene (in the
+    order of ``scene.textures``: ``"image:<bank file>"`` or ``"pattern:<kind>"``)."""
+    builders = {
+        "proc_object": lambda pool: _scene_object(rng, pool, image_hw, num_frames, False),
+        "heldout_object": lambda pool: _scene_object(rng, pool, image_hw, num_frames, True),
+        "proc_room": lambda pool: _scene_room(rng, pool, image_hw, num_frames),
+        "proc_forward": lambda pool: _scene_forward(rng, pool, image_hw, num_frames),
+        "proc_walk": lambda pool: _scene_walk(rng, pool, image_hw, num_frames),
+    }
+    if category not in builders:
+        raise ValueError(f"unknown procedural category {category!r}; known: "
+                         f"{list(PROCEDURAL_CATEGORIES)}")
+    pool = _Pool(rng, "heldout" if category in HELDOUT_CAPTURES else "train")
+    scene, cams, info = builders[category](pool)
+    info["texture_sources"] = list(pool.sources)
+    return scene, cams, info

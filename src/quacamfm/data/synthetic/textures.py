@@ -20,7 +20,8 @@ from pathlib import Path
 import numpy as np
 from PIL import Image
 
-__all__ = ["TEXTURE_SIDE", "TEXTURE_FAMILIES", "bank", "procedural_texture", "random_texture"]
+__all__ = ["TEXTURE_SIDE", "TEXTURE_FAMILIES", "bank", "bank_names", "procedural_texture",
+           "random_texture"]
 
 TEXTURE_SIDE = 128
 TEXTURE_FAMILIES = ("train", "heldout")
@@ -102,17 +103,31 @@ def procedural_texture(rng: np.random.Generator, kind: str, side: int = TEXTURE_
     return (np.clip(img, 0, 1) * 255 + 0.5).astype(np.uint8)
 
 
-def random_texture(rng: np.random.Generator, family: str, p_image: float = 0.5) -> np.ndarray:
+def random_texture(rng: np.random.Generator, family: str, p_image: float = 0.5,
+                   sources: list[str] | None = None) -> np.ndarray:
     """A natural-image texture of ``family`` with probability ``p_image`` (randomly flipped /
     rotated by multiples of 90 degrees and colour-scaled), else a procedural one of the
-    family's patterns."""
+    family's patterns. ``sources``, if given, gets the texture's origin appended
+    (``"image:<file stem>"`` or ``"pattern:<kind>"``)."""
     if rng.uniform() < p_image:
         imgs = bank(family)
-        img = imgs[int(rng.integers(len(imgs)))]
-        img = np.rot90(img, int(rng.integers(4)))
+        k = int(rng.integers(len(imgs)))
+        img = np.rot90(imgs[k], int(rng.integers(4)))
         if rng.uniform() < 0.5:
             img = img[:, ::-1]
         gain = rng.uniform(0.7, 1.3, size=3)
+        if sources is not None:
+            sources.append(f"image:{bank_names(family)[k]}")
         return np.clip(img.astype(np.float64) * gain, 0, 255).astype(np.uint8).copy()
     kinds = _PATTERNS[family]
-    return procedural_texture(rng, kinds[int(rng.integers(len(kinds)))])
+    kind = kinds[int(rng.integers(len(kinds)))]
+    if sources is not None:
+        sources.append(f"pattern:{kind}")
+    return procedural_texture(rng, kind)
+
+
+@functools.cache
+def bank_names(family: str) -> tuple[str, ...]:
+    """File stems of :func:`bank`'s textures, in the same order."""
+    bank(family)
+    return tuple(f.stem for f in sorted(_DIR.glob(f"{family}_*.png")))

@@ -1,0 +1,220 @@
+"""Tests of the procedural synthetic generator (version 2.0, presets ``proc`` / ``proc_tiny``)."""
+
+from __future__ import annotations
+
+import gzip
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from PIL import Image
+
+from quacamfm.data.datasets import build_dataset
+from quacamfm.data.synthetic import generate_dataset, get_preset, make_sequence, render_view
+from quacamfm.data.synthetic.generate import photometric
+from quacamfm.data.synthetic.procedural import (
+    HELDOUT_CAPTURES,
+    PROCEDURAL_CATEGORIES,
+    TRAIN_CAPTURES,
+    procedural_sequence,
+)
+from quacamfm.data.synthetic.render import TEX_RINGS, Environment, Primitive, Scene
+from quacamfm.data.synthetic.textures import bank, bank_names
+from quacamfm.geometry.cameras import Cameras
+from quacamfm.io.re10k import read_re10k_cameras
+
+PT = get_preset("proc_tiny")
+
+
+def _jgz(path: Path):
+    with gzip.open(path, "rt") as f:
+        return json.load(f)
+
+
+@pytest.fixture(scope="module")
+def proc_tiny(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("synth") / "proc_tiny"
+    generate_dataset(out, preset="proc_tiny", seed=0, progress=False)
+    return out
+
+
+def test_layout_splits_and_meta(proc_tiny: Path):
+    meta = json.loads((proc_tiny / "synth_meta.json").read_text())
+    assert meta["version"] == "2.0" and meta["preset"] == "proc_tiny"
+    assert meta["seen_categories"] == list(TRAIN_CAPTURES)
+    assert meta["unseen_categories"] == list(HELDOUT_CAPTURES)
+    for cat in PROCEDURAL_CATEGORIES:
+        frames = _jgz(proc_tiny / cat / "frame_annotations.jgz")
+        seqs = {f["sequence_name"] for f in frames}
+        assert len(seqs) == 2 and len(frames) == 2 * PT.num_frames
+        for f in frames:
+            H, W = f["image"]["size"]
+            with Image.open(proc_tiny / f["image"]["path"]) as im:
+                assert im.size == (W, H)
+            assert (H, W) in {tuple(hw) for hw in PT.image_hw_choices}
+    # the held-out style is test only; the training styles have train sequences
+    assert meta["splits"]["heldout_object"]["train"] == []
+    assert len(meta["splits"]["heldout_object"]["test"]) == 2
+    for cat in TRAIN_CAPTURES:
+        assert len(meta["splits"][cat]["train"]) == 1
+
+
+def test_loaders_read_train_heldout_and_re10k_consistently(proc_tiny: Path):
+    train = build_dataset(f"synthetic:{proc_tiny}:seen", "train", (3, 4), image_size=32)
+    assert len(train) == 4  # one train sequence per training capture type
+    held = build_dataset(f"synthetic:{proc_tiny}:unseen", "test", 4, image_size=32)
+    assert len(held) == 2
+    # the walk-through test sequence is also a RealEstate10K sequence with the same cameras
+    meta = json.loads((proc_tiny / "synth_meta.json").read_text())
+    (txt,) = [f for f in meta["re10k_files"] if f.endswith(".txt")]
+    seq = Path(txt).stem
+    frames = [f for f in _jgz(proc_tiny / "proc_walk" / "frame_annotations.jgz")
+              if f["sequence_name"] == seq]
+    cams = read_re10k_cameras(proc_tiny / txt, image_hw=tuple(frames[0]["image"]["size"]))
+    p3d = {k: torch.tensor([f["viewpoint"][k] for f in frames], dtype=torch.float64)
+           for k in ("R", "T")}
+    spec = make_sequence(PT, 0, "proc_walk", 1)
+    assert spec.name == seq
+    R_cv = cams.cameras.R_cam_from_world
+    assert torch.allclose(R_cv, spec.cameras.R_cam_from_world.to(R_cv), atol=1e-5)
+    # PyTorch3D row vectors: R_p3d = R_cv^T with the x / y axes flipped (independent check)
+    flip = torch.diag(torch.tensor([-1.0, -1.0, 1.0], dtype=torch.float64))
+    assert torch.allclose(p3d["R"], (flip @ R_cv.to(torch.float64)).transpose(1, 2), atol=1e-5)
+    assert len(list((proc_tiny / "re10k" / "test_images" / seq).glob("*.jpg"))) == PT.num_frames
+    re = build_dataset(f"re10k:{proc_tiny / 're10k'}", "test", 4, image_size=32)
+    co = build_dataset(f"co3d:{proc_tiny}:proc_walk", "test", 4, image_size=32, min_frames=4)
+    a, b = re[0], co[0]
+    # both canonicalise the same frames the same way (same seed, same frame order)
+    assert torch.allclose(a["R_cam_from_world"], b["R_cam_from_world"], atol=1e-4)
+
+
+def test_same_seed_same_bytes(tmp_path: Path):
+    a, b = tmp_path / "a", tmp_path / "b"
+    for out in (a, b):
+        generate_dataset(out, preset="proc_tiny", seed=3, categories=["proc_walk"],
+                         num_sequences=2, num_frames=3, progress=False)
+    files_a = sorted(p.relative_to(a) for p in a.rglob("*") if p.is_file())
+    assert files_a == sorted(p.relative_to(b) for p in b.rglob("*") if p.is_file())
+    assert any(str(f).startswith("re10k/") for f in files_a)
+    for f in files_a:
+        assert (a / f).read_bytes() == (b / f).read_bytes(), f
+
+
+def test_every_sequence_is_a_new_scene():
+    names = set()
+    for cat in TRAIN_CAPTURES:
+        sizes = set()
+        for j in range(3):
+            s = make_sequence(PT, 0, cat, j)
+            names.add(s.name)
+            sizes.add(tuple(round(float(x), 6) for p in s.scene.primitives for x in p.size))
+        assert len(sizes) == 3, cat
+    assert len(names) == 3 * len(TRAIN_CAPTURES)
+
+
+def test_heldout_style_shares_no_texture_family_or_pattern_with_training():
+    train_src, held_src, rings_in_train = set(), set(), False
+    for cat in PROCEDURAL_CATEGORIES:
+        for j in range(6):
+            rng = np.random.default_rng([7, PROCEDURAL_CATEGORIES.index(cat), j])
+            scene, _, info = procedural_sequence(cat, rng, 3, (32, 32))
+            (held_src if cat in HELDOUT_CAPTURES else train_src).update(info["texture_sources"])
+            if cat not in HELDOUT_CAPTURES:
+                rings_in_train |= any(p.texture == TEX_RINGS for p in scene.primitives)
+    # value noise is the one procedural pattern both families use (generic, random colours)
+    assert held_src and train_src and held_src & train_src <= {"pattern:noise"}
+    assert all(s.startswith(("image:heldout_", "pattern:")) for s in held_src)
+    assert not any(s.startswith("image:heldout_") for s in train_src)
+    assert "pattern:rings" not in train_src and not rings_in_train
+    assert len(bank("train")) == len(bank_names("train")) > len(bank("heldout")) > 0
+
+
+def test_cameras_inside_rooms_look_at_something():
+    for cat in ("proc_room", "proc_forward", "proc_walk"):
+        for j in range(3):
+            s = make_sequence(PT, 0, cat, j)
+            hx, hz, hh = s.scene.env.room
+            C = s.cameras.centers_world
+            assert (C[:, 0].abs() < hx).all() and (C[:, 2].abs() < hz).all()
+            assert ((C[:, 1] > 0) & (C[:, 1] < hh)).all()
+            rgb, _ = render_view(s.scene, s.cameras[0])
+            assert rgb.std() > 3  # not a blank frame
+
+
+def test_object_projects_into_its_mask():
+    for cat in ("proc_object", "heldout_object"):
+        s = make_sequence(PT, 0, cat, 0)
+        rng = np.random.default_rng(0)
+        X = torch.from_numpy(s.scene.interior_points(20, rng))
+        for i in (0, PT.num_frames - 1):
+            cam = s.cameras[i]
+            _, mask = render_view(s.scene, cam)
+            Xc = X @ cam.R_cam_from_world.T + cam.t_cam_from_world
+            uv = Xc[:, :2] / Xc[:, 2:] * cam.focal_px + cam.principal_px
+            H, W = mask.shape
+            ok = (uv[:, 0] >= 0) & (uv[:, 0] < W) & (uv[:, 1] >= 0) & (uv[:, 1] < H)
+            u, v = uv[ok, 0].long(), uv[ok, 1].long()
+            assert ok.float().mean() > 0.9 and mask[v.numpy(), u.numpy()].mean() > 0.9, cat
+
+
+def _one_box_scene(**env) -> tuple[Scene, Cameras]:
+    box = Primitive("box", (0.0, 0.5, 0.0), (0.5, 0.5, 0.5), image_tex=0, image_scale=1.0)
+    tex = np.zeros((8, 8, 3), np.uint8)
+    tex[::2, :, 0] = 255  # red / black stripes
+    scene = Scene("t", (box,), Environment(**env), (tex,))
+    R = torch.eye(3, dtype=torch.float64)
+    cam = Cameras(R, torch.tensor([0.0, -0.5, 3.0], dtype=torch.float64),
+                  torch.tensor([40.0, 40.0], dtype=torch.float64),
+                  torch.tensor([32.0, 32.0], dtype=torch.float64),
+                  torch.tensor([64.0, 64.0], dtype=torch.float64))
+    return scene, cam
+
+
+def test_image_texture_and_room_rendering():
+    scene, cam = _one_box_scene()
+    rgb, mask = render_view(scene, cam)
+    obj = rgb[mask].astype(float)
+    assert mask.sum() > 200
+    # the striped image shows: red and black texels on the box, no green or blue
+    assert obj[:, 0].max() > 60 and obj[:, 0].min() < 20 and obj[:, 1:].max() < 20
+    # inside a room (camera centre (0, 0.5, -3)) every ray meets a wall, floor or ceiling
+    scene, cam = _one_box_scene(room=(2.0, 4.0, 2.5))
+    rgb, mask = render_view(scene, cam)
+    assert mask.sum() > 200 and (rgb[~mask].astype(int).sum(-1) > 60).all()
+    far = Cameras(cam.R_cam_from_world, torch.tensor([0.0, -0.5, 5.0], dtype=torch.float64),
+                  cam.focal_px, cam.principal_px, cam.image_hw)
+    with pytest.raises(ValueError, match="outside the room"):
+        render_view(scene, far)
+    bad = Scene("t", scene.primitives, Environment(), ())
+    with pytest.raises(ValueError, match="textures"):
+        render_view(bad, cam)
+
+
+def test_photometric_is_deterministic_and_changes_the_image():
+    spec = make_sequence(PT, 0, "proc_object", 0)
+    params = spec.info["photometric"]
+    assert PT.jpeg_quality_range[0] <= params["jpeg_quality"] <= PT.jpeg_quality_range[1]
+    rgb, _ = render_view(spec.scene, spec.cameras[0])
+    a, b = photometric(rgb, params, 0), photometric(rgb, params, 0)
+    assert a.dtype == np.uint8 and a.shape == rgb.shape
+    assert np.array_equal(a, b)
+    assert not np.array_equal(a, rgb)
+    assert not np.array_equal(a, photometric(rgb, params, 1))  # per-frame noise / exposure
+
+
+def test_procedural_preset_validation():
+    with pytest.raises(ValueError, match="unknown synthetic categor"):
+        get_preset("proc", categories=["synth_mug"])
+    with pytest.raises(ValueError, match="kind"):
+        get_preset("proc", kind="nope")
+    with pytest.raises(ValueError, match="does not belong"):
+        make_sequence(get_preset("tiny"), 0, "proc_object", 0)
+    p = get_preset("proc")
+    assert p.version == "2.0" and p.sequences_for("proc_object") == 800
+    assert p.sequences_for("heldout_object") == 100
+    # the version 1.0 presets keep their old metadata fields
+    assert "kind" not in get_preset("tiny").to_dict() and "kind" in p.to_dict()
+    assert math.isclose(p.test_fraction, 0.2)
