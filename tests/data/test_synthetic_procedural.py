@@ -218,3 +218,23 @@ def test_procedural_preset_validation():
     # the version 1.0 presets keep their old metadata fields
     assert "kind" not in get_preset("tiny").to_dict() and "kind" in p.to_dict()
     assert math.isclose(p.test_fraction, 0.2)
+
+
+def test_max_sequences_per_category(proc_tiny: Path):
+    from quacamfm.configs.train import DataConfig
+    from quacamfm.data.co3d import Co3dDataset
+
+    full = Co3dDataset(proc_tiny, categories=list(PROCEDURAL_CATEGORIES), split="test",
+                       num_frames=3, image_size=16, min_frames=3, load_images=False)
+    one = Co3dDataset(proc_tiny, categories=list(PROCEDURAL_CATEGORIES), split="test",
+                      num_frames=3, image_size=16, min_frames=3, load_images=False,
+                      max_sequences=1)
+    per_cat = {}
+    for s in one._seqs:
+        per_cat[s.category] = per_cat.get(s.category, 0) + 1
+    assert set(per_cat.values()) == {1} and one.stats["dropped_max_sequences"] >= 1
+    assert len(one._seqs) < len(full._seqs)
+    with pytest.raises(ValueError, match="max_sequences"):
+        Co3dDataset(proc_tiny, split="test", num_frames=3, max_sequences=0)
+    with pytest.raises(ValueError, match="max_sequences"):
+        DataConfig(max_sequences=0)

@@ -57,6 +57,8 @@ class DataConfig:
     crop: str = _f("center", "crop: 'center' or 'bbox' (square around the object mask)")
     augment: bool = _f(False, "crop and colour jitter (ignored with cached features)")
     min_frames: int = _f(50, "drop sequences with fewer frames in the split")
+    max_sequences: int | None = _f(
+        None, "keep at most this many training sequences per category (None: all)")
 
     def __post_init__(self) -> None:
         if self.kind not in DATA_KINDS:
@@ -71,6 +73,11 @@ class DataConfig:
             if isinstance(self.categories, str):
                 self.categories = [c for c in self.categories.split(",") if c]
             self.categories = [str(c) for c in self.categories]
+        if self.max_sequences is not None and (
+                isinstance(self.max_sequences, bool) or not isinstance(self.max_sequences, int)
+                or self.max_sequences < 1):
+            raise ValueError(f"DataConfig.max_sequences must be None or an integer >= 1, got "
+                             f"{self.max_sequences!r}")
         for name in ("images_per_batch", "min_frames"):
             _check_int(self, name, 1)
         if self.images_per_batch < self.n_range[1]:

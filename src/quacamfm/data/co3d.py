@@ -185,6 +185,8 @@ class Co3dDataset(Dataset):
         max_translation: drop sequences with any ``|T| >`` this.
         det_range: drop sequences with any ``det(R)`` outside this range.
         bbox_expand: expansion of the mask box for ``crop="bbox"``.
+        max_sequences: keep at most this many sequences per category (the first ones by name
+            that pass the filters; ``None``: all), e.g. for training-set-size ablations.
 
     Attributes:
         stats: counters of what was read and dropped (also logged).
@@ -209,8 +211,14 @@ class Co3dDataset(Dataset):
         max_translation: float = 1e5,
         det_range: tuple[float, float] = (0.99, 1.01),
         bbox_expand: float = 1.2,
+        max_sequences: int | None = None,
     ) -> None:
         self.root = Path(root)
+        if max_sequences is not None and (isinstance(max_sequences, bool)
+                                          or not isinstance(max_sequences, int)
+                                          or max_sequences < 1):
+            raise ValueError(f"max_sequences must be None or an integer >= 1, got "
+                             f"{max_sequences!r}")
         if not self.root.is_dir():
             raise FileNotFoundError(f"CO3D root not found: {self.root}")
         if split not in ("train", "test", "val"):
@@ -271,10 +279,16 @@ class Co3dDataset(Dataset):
                 continue
             self.stats["categories"] += 1
             raw = self._read_official(cat) if form == "official" else self._read_preprocessed(cat)
+            kept = 0
             for name in sorted(raw):
+                if max_sequences is not None and kept >= max_sequences:
+                    self.stats["dropped_max_sequences"] = (
+                        self.stats.get("dropped_max_sequences", 0) + 1)
+                    continue
                 seq = self._filter(cat, name, raw[name])
                 if seq is not None:
                     self._seqs.append(seq)
+                    kept += 1
         if self.stats["categories"] == 0:
             raise FileNotFoundError(
                 f"no CO3D annotations for categories {cats} under {self.root} "

@@ -131,6 +131,7 @@ def build_train_dataset(cfg: TrainConfig, load_images: bool = True) -> Any:
         crop=d.crop,
         augment=d.augment and load_images,
         min_frames=d.min_frames,
+        **({"max_sequences": d.max_sequences} if d.max_sequences is not None else {}),
     )
     if len(ds) == 0:
         st = getattr(ds, "stats", {})
