@@ -11,14 +11,14 @@
 The ``cpu`` preset is timed as it stands (bf16 autocast, fused AdamW), in float32 and in float32
 with the for-loop AdamW, in interleaved rounds (medians reported, and their ratio).
 
-``--tokens frame,patch,patch:2`` instead compares trunk token modes of the ``cpu`` preset as it
-stands (``ModelConfig.tokens``; ``patch:K`` sets ``patch_pool=K``), in interleaved rounds, and
-runs nothing else.
+``--tokens frame,patch,patch:2,context,context:2`` instead compares trunk token modes of the
+``cpu`` preset as it stands (``ModelConfig.tokens``; ``patch:K`` / ``context:K`` set
+``patch_pool=K``), in interleaved rounds, and runs nothing else.
 
 Usage::
 
     python benchmarks/train_throughput.py [--steps 5] [--n 8] [--b 4] [--rounds 3] [--skip-paper]
-        [--skip-ddp] [--tokens frame,patch,patch:2]
+        [--skip-ddp] [--tokens frame,patch,patch:2,context,context:2]
 """
 
 from __future__ import annotations
@@ -93,7 +93,8 @@ def bench_preset(name: str, steps: int, b: int, n: int, amp: str | None = None,
     sps = b / per_step
     tokens = f"tokens={cfg.model.tokens}" + (
         f" (patch_pool={cfg.model.patch_pool}, {model.net.num_patches} patches/frame)"
-        if cfg.model.tokens == "patch" else "")
+        if cfg.model.tokens in ("patch", "context") else "") + (
+        f", context_layers={cfg.model.context_layers}" if cfg.model.tokens == "context" else "")
     params = sum(p.numel() for p in model.parameters() if p.requires_grad)
     print(f"{name:6s} preset, {tokens}, {params / 1e6:.2f} M params, amp={cfg.optim.amp} "
           f"({dtype}), {'fused' if fused else 'for-loop'} AdamW: "
@@ -164,7 +165,7 @@ def main() -> None:
     ap.add_argument("--skip-ddp", action="store_true")
     ap.add_argument("--tokens", default=None,
                     help="only compare trunk token modes of the cpu preset: comma-separated "
-                         "'frame', 'patch', 'patch:K' (patch_pool=K)")
+                         "'frame', 'patch', 'patch:K' (patch_pool=K), 'context', 'context:K'")
     args = ap.parse_args()
     if args.tokens:
         bench_tokens(args.tokens.split(","), args.steps, args.b, args.n, args.rounds)

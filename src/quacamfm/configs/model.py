@@ -18,7 +18,10 @@ __all__ = ["ModelConfig", "field_help", "ROTATION_PATHS", "TOKEN_MODES"]
 ROTATION_PATHS = ("slerp", "lerp")
 
 #: accepted values of ``ModelConfig.tokens``
-TOKEN_MODES = ("frame", "patch")
+TOKEN_MODES = ("frame", "patch", "context")
+
+#: default of ``ModelConfig.context_layers`` (the only value accepted outside tokens='context')
+_CONTEXT_LAYERS = 4
 
 
 def _f(default: Any, help: str) -> Any:  # noqa: A002 - mirrors argparse's name
@@ -62,12 +65,21 @@ class ModelConfig:
         "trunk tokens: 'frame' = one token per frame (image feature + pose + time); 'patch' = "
         "the g x g grid cells of every frame as tokens plus one camera token per frame (pose + "
         "time), the num_layers layers alternating frame-wise and global attention (frame, "
-        "global, frame, ...; needs feature_grid >= 2 and num_layers >= 2)",
+        "global, frame, ...; needs feature_grid >= 2 and num_layers >= 2); 'context' = the frame "
+        "trunk, its image token plus a patch-token context (the cells of all frames through "
+        "context_layers alternating frame-wise / global layers, computed once per sample; needs "
+        "feature_grid >= 2)",
     )
     patch_pool: int = _f(
         0,
-        "with tokens='patch': average-pool the g x g cells to k x k before tokenising (0 = all "
-        "g*g cells; k must divide feature_grid, e.g. 2 -> 4 patch tokens per frame)",
+        "with tokens='patch' or 'context': average-pool the g x g cells to k x k before "
+        "tokenising (0 = all g*g cells; k must divide feature_grid, e.g. 2 -> 4 patch tokens per "
+        "frame)",
+    )
+    context_layers: int = _f(
+        _CONTEXT_LAYERS,
+        "with tokens='context': layers of the patch-token context encoder, alternating "
+        "frame-wise and global attention (>= 2; other token modes require the default 4)",
     )
     # --- flow
     rotation_path: str = _f(
@@ -122,13 +134,17 @@ class ModelConfig:
         k = self.patch_pool
         if isinstance(k, bool) or not isinstance(k, int) or k < 0:
             raise ValueError(f"ModelConfig.patch_pool must be an integer >= 0, got {k!r}")
-        if self.tokens == "patch":
+        n_ctx = self.context_layers
+        if isinstance(n_ctx, bool) or not isinstance(n_ctx, int):
+            raise ValueError(f"ModelConfig.context_layers must be an integer, got {n_ctx!r}")
+        if self.tokens in ("patch", "context"):
             if self.feature_grid < 2:
                 raise ValueError(
-                    "ModelConfig.tokens='patch' needs feature_grid >= 2 (the patch tokens are the "
-                    f"cells of the g x g feature grid), got feature_grid={self.feature_grid}"
+                    f"ModelConfig.tokens={self.tokens!r} needs feature_grid >= 2 (the patch "
+                    "tokens are the cells of the g x g feature grid), got "
+                    f"feature_grid={self.feature_grid}"
                 )
-            if self.num_layers < 2:
+            if self.tokens == "patch" and self.num_layers < 2:
                 raise ValueError(
                     "ModelConfig.tokens='patch' needs num_layers >= 2 (layer 0 attends within "
                     f"each frame, layer 1 across frames), got num_layers={self.num_layers}"
@@ -140,7 +156,17 @@ class ModelConfig:
                 )
         elif k:
             raise ValueError(
-                f"ModelConfig.patch_pool ({k}) applies only to tokens='patch', got "
+                f"ModelConfig.patch_pool ({k}) applies only to tokens='patch' or 'context', got "
+                f"tokens={self.tokens!r}"
+            )
+        if self.tokens == "context" and n_ctx < 2:
+            raise ValueError(
+                "ModelConfig.tokens='context' needs context_layers >= 2 (frame-wise, then global "
+                f"attention), got context_layers={n_ctx}"
+            )
+        if self.tokens != "context" and n_ctx != _CONTEXT_LAYERS:
+            raise ValueError(
+                f"ModelConfig.context_layers ({n_ctx}) applies only to tokens='context', got "
                 f"tokens={self.tokens!r}"
             )
 

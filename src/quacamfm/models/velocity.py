@@ -38,8 +38,22 @@ of transformer layers and parameters up to the embeddings). The heads read the f
 camera token of every frame. Only ``ref`` tells frame 0 apart: the outputs are equivariant to
 permutations of frames 1..N-1.
 
+**Context tokens** (``cfg.tokens = "context"``). The trunk is the frame trunk above, with the
+image part of the frame token enriched by a patch-token context computed once per sample:
+
+    ``Linear(concat(LayerNorm(z_i), ref_i)) + Context(z)_i``
+
+``Context`` (:class:`~quacamfm.models.patch_tokens.ContextEncoder`) tokenises every frame's cells
+as in patch mode (same ``feature_grid`` / ``patch_pool``, position and reference embeddings), puts
+a learnt summary token before them, runs ``cfg.context_layers`` alternating frame-wise / global
+layers (width, heads and FFN of the trunk) and returns ``Linear(LayerNorm(summary_i))``. Pose and
+time enter only the frame trunk, so the context is shared by all time repeats, flow steps and
+hypotheses, and a step costs what a frame-mode step costs. Equivariant to permutations of
+frames 1..N-1 as well.
+
 :meth:`FrameTokenTransformer.frame_tokens` returns the image part only, ``(B, N, d_model)``
-(frame mode) or the patch tokens ``(B, N, P, d_model)`` (patch mode); both repeat along the batch
+(frame and context modes) or the patch tokens ``(B, N, P, d_model)`` (patch mode); both repeat
+along the batch
 with :func:`repeat_tokens` / ``repeat_interleave(K, dim=0)`` and go to
 :meth:`FrameTokenTransformer.forward_tokens`.
 
@@ -55,6 +69,16 @@ import torch
 from torch import nn
 
 from quacamfm.configs.model import TOKEN_MODES, ModelConfig
+
+from .patch_tokens import (
+    ContextEncoder,
+    PatchGrid,
+    alternating_attention,
+    embed_patches,
+    encoder_layer,
+    init_patch_embedding,
+    reference_flag,
+)
 
 __all__ = [
     "SinusoidalTimeEmbedding",
@@ -88,18 +112,6 @@ def repeat_tokens(tok: torch.Tensor, repeats: int) -> torch.Tensor:
     return tok.repeat(int(repeats), *(1,) * (tok.ndim - 1))
 
 
-def _encoder_layer(cfg: ModelConfig) -> nn.TransformerEncoderLayer:
-    return nn.TransformerEncoderLayer(
-        d_model=cfg.d_model,
-        nhead=cfg.num_heads,
-        dim_feedforward=cfg.ffn_dim,
-        dropout=cfg.dropout,
-        activation="gelu",
-        batch_first=True,
-        norm_first=True,
-    )
-
-
 class SinusoidalTimeEmbedding(nn.Module):
     """``t (B,)`` in [0, 1] -> ``(B, dim)``: sin/cos at geometric frequencies 1..1000 rad per unit
     time, followed by a 2-layer MLP."""
@@ -126,8 +138,8 @@ class FrameTokenTransformer(nn.Module):
         pose_dim: size P of the per-frame pose input (0: no pose input, e.g. pose regression).
         out_dims: head name -> output size, e.g. ``{"rot": 3, "trans": 3}``.
         cfg: uses ``d_model``, ``num_layers``, ``num_heads``, ``ffn_dim``, ``dropout``,
-            ``feature_standardize``, ``tokens`` (and for ``"patch"``: ``feature_grid``,
-            ``patch_pool``).
+            ``feature_standardize``, ``tokens`` (and for ``"patch"`` / ``"context"``:
+            ``feature_grid``, ``patch_pool``; for ``"context"``: ``context_layers``).
         use_time: add the time embedding (``forward`` then requires ``t``).
     """
 
@@ -156,23 +168,26 @@ class FrameTokenTransformer(nn.Module):
         self.tokens = str(getattr(cfg, "tokens", "frame"))
         if self.tokens not in TOKEN_MODES:
             raise ValueError(f"cfg.tokens must be one of {TOKEN_MODES}, got {self.tokens!r}")
-        if self.tokens == "frame":
+        if self.tokens == "patch":
+            self._init_patch_tokens(feat_dim, cfg)
+        else:
             self.feat_norm = nn.LayerNorm(feat_dim)
             self.feat_proj = nn.Linear(feat_dim + 1, d)  # + reference indicator, last channel
-        else:
-            self._init_patch_tokens(feat_dim, cfg)
+        if self.tokens == "context":  # patch-token context added to the frame token
+            self.context = ContextEncoder(feat_dim, cfg)
+            self.num_patches = self.context.num_patches
         self.pose_embed = (
             nn.Sequential(nn.Linear(pose_dim, d), nn.GELU(), nn.Linear(d, d)) if pose_dim else None
         )
         self.time_embed = SinusoidalTimeEmbedding(d) if use_time else None
-        if self.tokens == "frame":
+        if self.tokens != "patch":
             self.encoder = nn.TransformerEncoder(
-                _encoder_layer(cfg), cfg.num_layers, norm=nn.LayerNorm(d),
+                encoder_layer(cfg), cfg.num_layers, norm=nn.LayerNorm(d),
                 enable_nested_tensor=False,
             )
         else:
             # layer i attends within each frame (i even) or over the whole sample (i odd)
-            self.blocks = nn.ModuleList(_encoder_layer(cfg) for _ in range(cfg.num_layers))
+            self.blocks = nn.ModuleList(encoder_layer(cfg) for _ in range(cfg.num_layers))
             self.final_norm = nn.LayerNorm(d)
         self.heads = nn.ModuleDict(
             {
@@ -182,34 +197,14 @@ class FrameTokenTransformer(nn.Module):
         )
 
     def _init_patch_tokens(self, feat_dim: int, cfg: ModelConfig) -> None:
-        g = int(cfg.feature_grid)
-        if g < 2:
-            raise ValueError(f"tokens='patch' needs feature_grid >= 2, got {g}")
+        self.patches = PatchGrid.from_config(feat_dim, cfg, "patch")
         if cfg.num_layers < 2:
             raise ValueError(f"tokens='patch' needs num_layers >= 2, got {cfg.num_layers}")
-        if feat_dim % (g * g):
-            raise ValueError(
-                f"tokens='patch' needs a feature of C * g * g values (C channels on the "
-                f"{g} x {g} grid): feat_dim {feat_dim} is not divisible by g*g = {g * g}"
-            )
-        k = int(getattr(cfg, "patch_pool", 0)) or g
-        if g % k:
-            raise ValueError(f"patch_pool ({k}) must divide feature_grid ({g})")
-        d = cfg.d_model
-        self.grid, self.patch_grid = g, k
-        self.channels = feat_dim // (g * g)
-        self.num_patches = k * k
-        self.feat_norm = nn.LayerNorm(self.channels)
-        self.feat_proj = nn.Linear(self.channels, d)
-        self.patch_pos = nn.Parameter(0.02 * torch.randn(self.num_patches, d))
-        self.ref_embed = nn.Parameter(0.02 * torch.randn(d))
-        self.camera_embed = nn.Parameter(0.02 * torch.randn(d))
-
-    def _ref_flag(self, n: int, like: torch.Tensor) -> torch.Tensor:
-        """``(N, 1)`` one-hot flag of frame 0."""
-        flag = torch.zeros(n, 1, dtype=like.dtype, device=like.device)
-        flag[0] = 1.0
-        return flag
+        self.grid, self.patch_grid = self.patches.grid, self.patches.pool
+        self.channels = self.patches.channels
+        self.num_patches = self.patches.num_patches
+        init_patch_embedding(self, self.patches, cfg.d_model)
+        self.camera_embed = nn.Parameter(0.02 * torch.randn(cfg.d_model))
 
     def set_feature_statistics(self, mean: torch.Tensor, std: torch.Tensor) -> None:
         """Set the per-dimension ``mean (D_feat,)`` and ``std (D_feat,)`` of the training features
@@ -231,7 +226,9 @@ class FrameTokenTransformer(nn.Module):
         ``Linear(concat(LayerNorm(z_i), ref_i))`` (``z_i`` the standardised feature with
         ``cfg.feature_standardize``, else ``feat_i``) with frame 0 flagged as the reference.
         With ``cfg.tokens="patch"``: the patch tokens ``(B, N, P, d_model)``,
-        ``Linear(LayerNorm(z_ij)) + pos_j + [i = 0] ref`` (module docstring).
+        ``Linear(LayerNorm(z_ij)) + pos_j + [i = 0] ref`` (module docstring). With
+        ``cfg.tokens="context"``: ``(B, N, d_model)``, the frame-mode tokens plus the output of
+        the patch-token context encoder (which runs here, once).
 
         It depends on the image features only, so callers that evaluate the network at many
         poses / times for the same images (time repeats in training, the steps and hypotheses
@@ -246,32 +243,19 @@ class FrameTokenTransformer(nn.Module):
         if self.standardize:  # on the flat vector, before any reshape
             feats = (feats - self.feat_mean.to(feats)) / self.feat_std.to(feats)
         if self.tokens == "patch":
-            return self._patch_tokens(feats)
+            return embed_patches(self, self.patches.cells(feats))
         x = torch.cat([self.feat_norm(feats), reference_indicator(B, N, feats)], dim=-1)
-        return self.feat_proj(x)
-
-    def _patch_tokens(self, z: torch.Tensor) -> torch.Tensor:
-        B, N, _ = z.shape
-        g, k, C = self.grid, self.patch_grid, self.channels
-        if k != g:  # average each (g/k x g/k) block of cells
-            z = z.reshape(B, N, C, k, g // k, k, g // k).mean(dim=(4, 6))
-        cells = z.reshape(B, N, C, k * k).transpose(-1, -2)  # (B, N, P, C), row-major cells
-        tok = self.feat_proj(self.feat_norm(cells)) + self.patch_pos
-        return tok + self._ref_flag(N, tok)[:, :, None] * self.ref_embed
+        tok = self.feat_proj(x)
+        if self.tokens == "context":
+            tok = tok + self.context(feats)
+        return tok
 
     def _patch_forward(self, tok: torch.Tensor, cam: torch.Tensor) -> torch.Tensor:
         """Patch tokens ``(B, N, P, d)`` and camera tokens ``(B, N, d)`` -> final camera tokens
         ``(B, N, d)`` after the alternating frame-wise / global layers."""
-        B, N, P, d = tok.shape
         dt = torch.promote_types(tok.dtype, cam.dtype)
         x = torch.cat([cam[:, :, None].to(dt), tok.to(dt)], dim=2)  # camera token first
-        T = P + 1
-        for i, layer in enumerate(self.blocks):
-            if i % 2 == 0:  # frame-wise: each frame's P + 1 tokens
-                x = layer(x.reshape(B * N, T, d))
-            else:  # global: all N (P + 1) tokens of the sample
-                x = layer(x.reshape(B, N * T, d))
-        return self.final_norm(x.reshape(B, N, T, d)[:, :, 0])
+        return self.final_norm(alternating_attention(self.blocks, x)[:, :, 0])
 
     def forward_tokens(
         self,
@@ -291,7 +275,7 @@ class FrameTokenTransformer(nn.Module):
         B, N = tok.shape[:2]
         wdt = self.feat_proj.weight.dtype  # inputs in the weights' dtype; autocast lowers matmuls
         if self.tokens == "patch":  # pose and time go to the camera token of every frame
-            cond = (self.camera_embed + self._ref_flag(N, self.ref_embed) * self.ref_embed)
+            cond = (self.camera_embed + reference_flag(N, self.ref_embed) * self.ref_embed)
             cond = cond.expand(B, N, d)
         else:
             cond = tok

@@ -1,0 +1,327 @@
+"""Tests of the context-token trunk (``ModelConfig.tokens="context"``): the frame trunk whose image
+token also carries a patch-token context encoder run once per sample. Config validation, shapes
+for all four methods, frame permutation equivariance, the reference frame, cross-frame context,
+token reuse over repeats / hypotheses, bf16, checkpoints, a toy learning run."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from tiny_run import untrained_run
+
+from quacamfm.configs.model import ModelConfig, field_help
+from quacamfm.geometry.canonical import to_reference_frame
+from quacamfm.geometry.quaternion import quat_to_rotmat
+from quacamfm.methods import CATALOG, build_predictor, get_method, load_checkpoint
+from quacamfm.models.patch_tokens import ContextEncoder, embed_patches
+from quacamfm.models.velocity import FrameTokenTransformer, reference_indicator, repeat_tokens
+
+torch.set_num_threads(1)
+
+G, C = 4, 6  # feature grid and channels: D_feat = C * G * G
+D = C * G * G
+METHODS = ["quacamfm", "quacamfm-lerp", "posereg", "diffusion"]
+
+
+def ctx_cfg(method: str = "quacamfm", **kw) -> ModelConfig:
+    base = dict(backbone="tiny_cnn", backbone_weights="random", d_model=32, num_layers=2,
+                num_heads=4, ffn_dim=64, image_size=32, feature_grid=G, feature_scales=(1.0,),
+                time_repeats=2, tokens="context", context_layers=2)
+    base.update(kw)
+    return get_method(method).model_config(ModelConfig(**base))
+
+
+def ctx_model(method: str = "quacamfm", seed: int = 0, feat_dim: int = D, **kw):
+    torch.manual_seed(seed)
+    return CATALOG[method].model(ctx_cfg(method, **kw), build_backbone=False, feat_dim=feat_dim)
+
+
+def net_inputs(net: FrameTokenTransformer, B: int, N: int, seed: int = 0, dtype=torch.float32):
+    g = torch.Generator().manual_seed(seed)
+    feats = torch.randn(B, N, net.feat_dim, generator=g, dtype=dtype)
+    pose = torch.randn(B, N, net.pose_dim, generator=g, dtype=dtype) if net.pose_dim else None
+    t = torch.rand(B, generator=g, dtype=dtype) if net.use_time else None
+    return feats, pose, t
+
+
+def random_targets(B: int, N: int, seed: int = 0):
+    g = torch.Generator().manual_seed(seed)
+    q = torch.randn(B, N, 4, generator=g)
+    R = quat_to_rotmat(q / q.norm(dim=-1, keepdim=True))
+    R, t = to_reference_frame(R, torch.randn(B, N, 3, generator=g), ref=0)
+    return R.float(), t.float()
+
+
+# ---------------------------------------------------------------------------- config
+
+
+def test_config_field_default_help_and_round_trip():
+    cfg = ModelConfig()
+    assert cfg.context_layers == 4
+    h = field_help()
+    assert "context" in h["tokens"] and "context_layers" in h["tokens"]
+    assert "frame-wise" in h["context_layers"] and "context" in h["patch_pool"]
+    c = ModelConfig(feature_grid=4, tokens="context", patch_pool=2, context_layers=6)
+    assert ModelConfig.from_dict(c.to_dict()) == c
+    old = {k: v for k, v in ModelConfig().to_dict().items() if k != "context_layers"}
+    assert ModelConfig.from_dict(old) == ModelConfig()
+    ModelConfig(tokens="context", feature_grid=2, num_layers=1)  # the frame trunk may be 1 layer
+
+
+@pytest.mark.parametrize("kw,match", [
+    ({"tokens": "context", "feature_grid": 1}, r"tokens='context' needs feature_grid >= 2"),
+    ({"tokens": "context", "feature_grid": 4, "context_layers": 1}, "context_layers >= 2"),
+    ({"tokens": "context", "feature_grid": 4, "context_layers": 0}, "context_layers >= 2"),
+    ({"tokens": "context", "feature_grid": 4, "context_layers": 2.0}, "must be an integer"),
+    ({"tokens": "context", "feature_grid": 4, "context_layers": True}, "must be an integer"),
+    ({"tokens": "context", "feature_grid": 4, "patch_pool": 3}, r"patch_pool \(3\) must divide"),
+    ({"tokens": "frame", "context_layers": 2}, r"context_layers \(2\) applies only to "
+                                               r"tokens='context'"),
+    ({"tokens": "patch", "feature_grid": 4, "context_layers": 6}, "applies only to"),
+    ({"tokens": "frame", "patch_pool": 2, "feature_grid": 4}, "'patch' or 'context'"),
+])
+def test_config_rejects_bad_context_settings(kw, match):
+    with pytest.raises(ValueError, match=match):
+        ModelConfig(**kw)
+
+
+def test_feature_size_must_be_channels_times_cells():
+    with pytest.raises(ValueError, match=r"tokens='context'.*feat_dim 50 is not divisible"):
+        FrameTokenTransformer(50, 0, {"x": 1}, ctx_cfg(), use_time=False)
+
+
+# ---------------------------------------------------------------------------- shapes
+
+
+@pytest.mark.parametrize("method", METHODS)
+@pytest.mark.parametrize("B,N", [(1, 1), (2, 1), (1, 4), (3, 5)])
+def test_context_shapes_loss_and_sampling(method, B, N):
+    m = ctx_model(method)
+    net = m.net
+    assert net.tokens == "context" and net.num_patches == G * G
+    assert len(net.context.blocks) == 2 and len(net.encoder.layers) == 2
+    feats, pose, t = net_inputs(net, B, N)
+    tok = net.frame_tokens(feats)
+    assert tok.shape == (B, N, 32)  # like frame mode: the patches never reach forward_tokens
+    out = net.forward_tokens(tok, pose, t)
+    assert set(out) == set(net.out_dims)
+    for name, v in out.items():
+        assert v.shape == (B, N, net.out_dims[name]) and v.dtype == torch.float32
+        assert torch.isfinite(v).all()
+    R, tr = random_targets(B, N)
+    loss, _ = m.compute_loss({"features": feats, "R_cam_from_world": R,
+                              "t_cam_from_world": tr}, torch.Generator().manual_seed(1))
+    loss.backward()
+    assert torch.isfinite(loss)
+    missing = [n_ for n_, p in net.named_parameters() if p.grad is None]
+    assert not missing, missing
+    s = m.sample(feats, 3, torch.Generator().manual_seed(2), steps=2)
+    assert s.R_cam_from_world.shape == (B, 3, N, 3, 3) and s.t_cam_from_world.shape == (B, 3, N, 3)
+    eye = torch.eye(3).expand(B, 3, 3, 3)
+    torch.testing.assert_close(s.R_cam_from_world[:, :, 0], eye, atol=1e-5, rtol=0)
+
+
+@pytest.mark.parametrize("pool,P", [(0, 16), (2, 4), (1, 1)])
+def test_frame_tokens_are_the_frame_token_plus_the_context(pool, P):
+    net = ctx_model(patch_pool=pool, feature_standardize=True).net.eval()
+    g = torch.Generator().manual_seed(0)
+    net.set_feature_statistics(torch.randn(D, generator=g), torch.rand(D, generator=g) + 0.5)
+    B, N = 2, 3
+    feats = torch.randn(B, N, D, generator=g)
+    ctx = net.context
+    assert isinstance(ctx, ContextEncoder) and ctx.num_patches == P
+    z = (feats - net.feat_mean) / net.feat_std
+    frame = net.feat_proj(torch.cat([net.feat_norm(z), reference_indicator(B, N, z)], -1))
+    # the context written out: summary token first, then the patch tokens of the patch trunk
+    patches = embed_patches(ctx, ctx.patches.cells(z))
+    summ = ctx.summary_embed + reference_indicator(1, N, z)[0] * ctx.ref_embed
+    x = torch.cat([summ.expand(B, N, -1)[:, :, None], patches], 2)
+    T, d = P + 1, 32
+    for i, layer in enumerate(ctx.blocks):
+        x = layer(x.reshape(B * N, T, d) if i % 2 == 0 else x.reshape(B, N * T, d))
+    want = frame + ctx.out_proj(ctx.norm(x.reshape(B, N, T, d)[:, :, 0]))
+    with torch.no_grad():
+        torch.testing.assert_close(net.frame_tokens(feats), want)
+
+
+# ---------------------------------------------------------------------------- symmetry
+
+
+@pytest.mark.parametrize("method", ["quacamfm", "posereg"])
+@pytest.mark.parametrize("pool", [0, 2])
+def test_equivariant_to_permutations_of_frames_1_to_n(method, pool):
+    net = ctx_model(method, patch_pool=pool).net.double().eval()
+    feats, pose, t = net_inputs(net, 2, 5, dtype=torch.float64)
+    perm = torch.tensor([0, 3, 1, 4, 2])
+    with torch.no_grad():
+        out = net(feats, pose, t)
+        outp = net(feats[:, perm], None if pose is None else pose[:, perm], t)
+    for name in out:
+        torch.testing.assert_close(outp[name], out[name][:, perm], atol=1e-10, rtol=1e-8)
+
+
+@pytest.mark.parametrize("method", ["quacamfm", "posereg"])
+def test_frame_0_is_the_reference(method):
+    net = ctx_model(method).net.double().eval()
+    feats, pose, t = net_inputs(net, 2, 4, dtype=torch.float64)
+    swap = torch.tensor([2, 1, 0, 3])
+    with torch.no_grad():
+        out = net(feats, pose, t)
+        outs = net(feats[:, swap], None if pose is None else pose[:, swap], t)
+        ctx, ctxs = net.context(feats), net.context(feats[:, swap])
+    for name in out:  # not merely the swapped outputs: the new frame 0 is the reference
+        assert (outs[name] - out[name][:, swap]).abs().amax() > 1e-3, name
+    assert (ctxs - ctx[:, swap]).abs().amax() > 1e-3  # the context itself flags frame 0
+
+
+def test_frames_see_each_other_through_the_context():
+    """posereg has no pose input; its frame-trunk attention alone would also mix frames, so the
+    context encoder is checked on its own as well."""
+    net = ctx_model("posereg").net.eval()
+    feats, _, _ = net_inputs(net, 1, 3)
+    feats2 = feats.clone()
+    feats2[0, 2] += torch.randn(D, generator=torch.Generator().manual_seed(5))  # frame 2 only
+    with torch.no_grad():
+        a, b = net(feats)["rot"], net(feats2)["rot"]
+        ca, cb = net.context(feats), net.context(feats2)
+    assert (a[0, 1] - b[0, 1]).abs().amax() > 1e-4  # frame 1's output moves
+    assert (ca[0, 1] - cb[0, 1]).abs().amax() > 1e-4  # ... and so does its context
+
+
+def test_the_context_is_not_the_frame_trunk():
+    """Frame mode with the same seed and the context encoder removed gives other tokens: the
+    context does contribute."""
+    net = ctx_model("posereg").net.eval()
+    feats, _, _ = net_inputs(net, 2, 3)
+    with torch.no_grad():
+        frame_only = net.feat_proj(torch.cat([net.feat_norm(feats),
+                                              reference_indicator(2, 3, feats)], -1))
+        assert (net.frame_tokens(feats) - frame_only).abs().amax() > 1e-2
+
+
+# ---------------------------------------------------------------------------- reuse, bf16
+
+
+@pytest.mark.parametrize("method", ["quacamfm", "diffusion"])
+def test_context_tokens_reused_over_repeats_and_hypotheses(method):
+    m = ctx_model(method).eval()
+    net = m.net
+    feats, pose, t = net_inputs(net, 2, 3)
+    tok = net.frame_tokens(feats)
+    rep = repeat_tokens(tok, 3)
+    assert rep.shape == (6, 3, 32)
+    torch.testing.assert_close(rep, net.frame_tokens(feats.repeat(3, 1, 1)))
+    torch.testing.assert_close(tok.repeat_interleave(2, dim=0),
+                               net.frame_tokens(feats.repeat_interleave(2, dim=0)))
+    with torch.no_grad():
+        a = net.forward_tokens(rep, pose.repeat(3, 1, 1), t.repeat(3))
+        b = net(feats.repeat(3, 1, 1), pose.repeat(3, 1, 1), t.repeat(3))
+    for k in a:
+        torch.testing.assert_close(a[k], b[k])
+
+
+@pytest.mark.parametrize("method", ["quacamfm", "diffusion"])
+def test_sampling_runs_the_context_encoder_once(method, monkeypatch):
+    m = ctx_model(method).eval()
+    calls = []
+    orig = ContextEncoder.forward
+
+    def counted(self, z):
+        calls.append(tuple(z.shape))
+        return orig(self, z)
+
+    monkeypatch.setattr(ContextEncoder, "forward", counted)
+    feats, _, _ = net_inputs(m.net, 2, 3)
+    s = m.sample(feats, 4, torch.Generator().manual_seed(0), steps=3)
+    assert s.R_cam_from_world.shape == (2, 4, 3, 3, 3) and torch.isfinite(s.t_cam_from_world).all()
+    assert calls == [(2, 3, D)]  # once for the batch, not per step or hypothesis
+    calls.clear()
+    R, tr = random_targets(2, 3)
+    m.compute_loss({"features": feats, "R_cam_from_world": R, "t_cam_from_world": tr},
+                   torch.Generator().manual_seed(0))
+    assert calls == [(2, 3, D)]  # once, not per time repeat
+
+
+def test_context_trunk_under_bf16_autocast():
+    m = ctx_model("quacamfm", feature_standardize=True)
+    net = m.net
+    feats, pose, t = net_inputs(net, 2, 4)
+    with torch.no_grad():
+        ref = net(feats, pose, t)
+    R, tr = random_targets(2, 4)
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        out = net(feats, pose, t)
+        loss, _ = m.compute_loss({"features": feats, "R_cam_from_world": R,
+                                  "t_cam_from_world": tr}, torch.Generator().manual_seed(0))
+        s = m.sample(feats, 2, torch.Generator().manual_seed(0), steps=2)
+    loss.backward()
+    assert torch.isfinite(loss) and torch.isfinite(s.t_cam_from_world).all()
+    for k in ref:
+        assert out[k].dtype == torch.float32
+        torch.testing.assert_close(out[k], ref[k], atol=0.1, rtol=0.1)
+    assert all(p.grad is not None and p.grad.dtype == torch.float32
+               for p in net.parameters() if p.requires_grad)
+
+
+# ---------------------------------------------------------------------------- checkpoints
+
+
+def test_context_checkpoint_round_trip(tmp_path):
+    run = untrained_run(tmp_path / "run", tokens="context", feature_grid=2, context_layers=2,
+                        patch_pool=1)
+    model, cfg = load_checkpoint(run, build_backbone=False)
+    assert (cfg.model.tokens, cfg.model.patch_pool, cfg.model.context_layers) == ("context", 1, 2)
+    assert model.net.tokens == "context" and model.net.num_patches == 1
+    torch.manual_seed(0)
+    fresh = CATALOG["quacamfm"].model(cfg.model, build_backbone=False).eval()
+    sd = model.state_dict()
+    assert sd.keys() == fresh.state_dict().keys()
+    assert any(k.startswith("net.context.blocks.1.") for k in sd)
+    for k, v in fresh.state_dict().items():
+        assert torch.equal(sd[k], v), k
+    feats, pose, t = net_inputs(model.net, 1, 3)
+    with torch.no_grad():
+        a, b = model.net(feats, pose, t), fresh.net(feats, pose, t)
+    for k in a:
+        assert torch.equal(a[k], b[k])
+
+
+@pytest.mark.parametrize("method", ["quacamfm", "posereg", "diffusion"])
+def test_context_checkpoint_predicts(method, tmp_path):
+    run = untrained_run(tmp_path / method, tokens="context", feature_grid=2, context_layers=2,
+                        method=method)
+    pred = build_predictor(f"{method}:{run}", steps=2)
+    item = {"images": torch.rand(3, 3, 32, 32), "R_cam_from_world": torch.eye(3).repeat(3, 1, 1)}
+    p = pred.predict(item, 2, torch.Generator().manual_seed(1))
+    assert p.R_cam_from_world.shape[-3:] == (3, 3, 3) and p.valid.all()
+    if method == "quacamfm":
+        floor = pred.floor_parts(item, 2, torch.Generator().manual_seed(1))
+        assert floor["velocity_s"] >= 0
+
+
+# ---------------------------------------------------------------------------- learning
+
+
+def test_context_trunk_learns_a_toy_scene():
+    """Like tests/models/test_models_learn.py, with context tokens: features that encode the
+    cameras (a random linear map of the pose) on a 2 x 2 grid of 6 channels; the loss falls."""
+    S, N, g_, c_ = 16, 3, 2, 6
+    gen = torch.Generator().manual_seed(0)
+    q = torch.randn(S, N, 4, generator=gen)
+    R = quat_to_rotmat(q / q.norm(dim=-1, keepdim=True))
+    R, t = to_reference_frame(R, torch.randn(S, N, 3, generator=gen), ref=0)
+    R, t = R.float(), t.float()
+    W = torch.randn(12, c_ * g_ * g_, generator=gen) / 12 ** 0.5
+    feats = torch.cat([R.flatten(-2), t], -1) @ W
+    m = ctx_model("quacamfm", feat_dim=c_ * g_ * g_, feature_grid=g_, time_repeats=4)
+    opt = torch.optim.Adam(m.parameters(), lr=3e-3)
+    batch = {"features": feats, "R_cam_from_world": R, "t_cam_from_world": t}
+    losses = []
+    for _ in range(120):
+        loss, _ = m.compute_loss(batch, gen)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        losses.append(float(loss.detach()))
+    first, last = sum(losses[:10]) / 10, sum(losses[-10:]) / 10
+    assert last < 0.7 * first, (first, last)
