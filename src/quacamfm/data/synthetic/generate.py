@@ -38,10 +38,9 @@ from PIL import Image, ImageFilter
 from tqdm.auto import tqdm
 
 from quacamfm.geometry.cameras import Cameras
-from quacamfm.outputs import check_output_dir, staged_output
-
 from quacamfm.io.named import NamedCameras
 from quacamfm.io.re10k import write_re10k_cameras
+from quacamfm.outputs import check_output_dir, staged_output
 
 from .presets import SynthPreset, get_preset
 from .procedural import PROCEDURAL_CATEGORIES, WALK_CATEGORIES, procedural_sequence

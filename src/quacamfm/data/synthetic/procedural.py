@@ -371,7 +371,7 @@ def _wall_objects(rng: np.random.Generator, pool: _Pool, room: _Room, keep_out: 
         r = rng.uniform(0.25, 0.7)
         side = int(rng.integers(4))
 
-        def band(h: float) -> float:  # a coordinate between the keep-out box and the wall
+        def band(h: float, r: float = r) -> float:  # between the keep-out box and the wall
             lo = max(keep_out, h - 1.0)
             return rng.uniform(lo, max(lo, h - r))
 
@@ -469,7 +469,8 @@ def _scene_walk(rng, pool, image_hw, n):
     lat = np.clip(smooth_signal(rng, s, rng.uniform(0.1, 0.4)), -keep + 0.2, keep - 0.2)
     eye = np.stack([lat, rng.uniform(1.3, 1.7) + smooth_signal(rng, s, 0.03, 3),
                     z0 + direction * length * s], 1)
-    yaw = smooth_signal(rng, s, math.radians(rng.uniform(5, 30))) + (0.0 if direction > 0 else math.pi)
+    yaw = smooth_signal(rng, s, math.radians(rng.uniform(5, 30)))
+    yaw = yaw + (0.0 if direction > 0 else math.pi)
     pitch = smooth_signal(rng, s, math.radians(5)) - math.radians(rng.uniform(0, 10))
     fwd = np.stack([np.sin(yaw) * np.cos(pitch), np.sin(pitch), np.cos(yaw) * np.cos(pitch)], 1)
     R = look_at(eye, eye + fwd, rng.normal(0, math.radians(1.0), n))

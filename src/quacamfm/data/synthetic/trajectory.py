@@ -40,7 +40,8 @@ def look_at(eye: np.ndarray, target: np.ndarray, roll: np.ndarray | float = 0.0)
     return Rz @ R
 
 
-def smooth_signal(rng: np.random.Generator, s: np.ndarray, amp: float, n_waves: int = 2) -> np.ndarray:
+def smooth_signal(rng: np.random.Generator, s: np.ndarray, amp: float, n_waves: int = 2
+                  ) -> np.ndarray:
     """A smooth random signal over ``s in [0, 1]`` with amplitude about ``amp``."""
     out = np.zeros_like(s)
     for _ in range(n_waves):
