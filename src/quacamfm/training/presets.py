@@ -1,4 +1,4 @@
-"""Named training presets: ``paper``, ``cpu``, ``tiny``.
+"""Named training presets: ``paper``, ``cpu``, ``cpu_v2``, ``tiny``.
 
 * ``paper``: the paper's setting (DINO ViT-S/16 fine-tuned, 224 px, bbox crops with jitter,
   transformer 8 layers / 8 heads / FFN 1024, d_model 512, 3..30 frames, bf16 on GPU, EMA,
@@ -12,6 +12,12 @@
   precision is printed), 25,000 steps (26 minutes on the 2-core development machine with both
   cores) on the synthetic dataset. Override with ``--steps`` / ``--set optim.lr=...`` /
   ``--set optim.amp=bf16|none``.
+* ``cpu_v2``: the ``cpu`` preset with the image side compared across frames: a context encoder
+  (``tokens="context"``) turns the 4 x 4 grid of every frame, pooled to 2 x 2 patch tokens, into
+  one context vector per frame through 4 alternating frame-wise / global attention layers (once
+  per sample), added to the frame token; 6,000 steps, the budget that fits about an hour on one
+  thread of the 2-core development machine (no native bf16 there: float32). Meant for the
+  procedural data (``quacamfm synth --preset proc``).
 * ``tiny``: seconds, for tests: a tiny random CNN frozen with cached features, 32 px, one
   transformer layer of width 32.
 """
@@ -56,6 +62,19 @@ def _cpu() -> TrainConfig:
     )
 
 
+def _cpu_v2() -> TrainConfig:
+    cfg = _cpu()
+    cfg.model = ModelConfig(
+        backbone="efficientnet_lite0", backbone_weights=None, backbone_frozen=True,
+        backbone_layer="block4", feature_grid=4, feature_standardize=True, image_size=160,
+        tokens="context", patch_pool=2, context_layers=4,
+        d_model=256, num_layers=4, num_heads=8, ffn_dim=1024, dropout=0.0, time_repeats=4,
+    )
+    cfg.optim = OptimConfig(lr=3e-4, weight_decay=0.01, warmup_steps=300, total_steps=6000,
+                            grad_clip=1.0, ema_decay=0.995, amp="auto")
+    return cfg
+
+
 def _tiny() -> TrainConfig:
     return TrainConfig(
         model=ModelConfig(
@@ -73,7 +92,9 @@ def _tiny() -> TrainConfig:
 
 
 #: preset name -> factory of a fresh TrainConfig
-PRESETS: dict[str, Callable[[], TrainConfig]] = {"paper": _paper, "cpu": _cpu, "tiny": _tiny}
+PRESETS: dict[str, Callable[[], TrainConfig]] = {
+    "paper": _paper, "cpu": _cpu, "cpu_v2": _cpu_v2, "tiny": _tiny,
+}
 
 
 def get_preset(name: str) -> TrainConfig:
