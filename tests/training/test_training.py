@@ -50,11 +50,14 @@ def _csv_rows(path):
 
 
 def test_config_round_trip_and_strictness(tmp_path):
-    for name in ("paper", "cpu", "tiny"):
+    for name in ("paper", "cpu", "cpu_v2", "tiny"):
         cfg = get_preset(name)
         again = TrainConfig.from_dict(json.loads(json.dumps(cfg.to_dict())))
         assert again == cfg
         assert isinstance(again.data.n_range, tuple) and isinstance(again.optim.betas, tuple)
+    v2 = get_preset("cpu_v2")
+    assert v2.model.tokens == "context" and v2.model.patch_pool == 2
+    assert apply_overrides(v2, ["data.max_sequences=5"]).data.max_sequences == 5
     cfg = get_preset("tiny")
     d = cfg.to_dict()
     for section, key in ((None, "bogus"), ("data", "nframes"), ("optim", "learning_rate"),
