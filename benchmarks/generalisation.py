@@ -2,7 +2,8 @@
 the other renderer, RealEstate10K-format walk-throughs and real photos, one run per data set.
 
     PYTHONPATH=src python benchmarks/generalisation.py --out out/gen \
-        --method New=quacamfm:runs/cpu_v2 --method Old=quacamfm:src/quacamfm/assets/quacamfm_cpu.pt \
+        --method New=quacamfm:runs/v2_main \
+        --method Old=quacamfm:src/quacamfm/assets/quacamfm_cpu.pt \
         [--proc data/synth_proc] [--v1 data/synth_v1] [--real /work/shared/data/real] \
         [--frames 10] [--draws 5] [--max-sequences 20] [--sets proc,heldout,re10k,v1,apple,fox]
 
@@ -12,6 +13,8 @@ says otherwise). Real photo sets (``apple``: ``co3d_apple``, ``fox``) are scored
 random subsets of ``--frames`` photos (``--seed`` 0..draws-1: the subset and the sampling seed),
 averaged over the draws. They are a check, never used for training or tuning. Results:
 ``OUT/<set>/metrics.json`` (one eval each) and ``OUT/summary.md`` / ``OUT/summary.json``.
+A finished set is not run again. ``generalisation.py report DIR... --out OUT`` merges the
+results of earlier runs (e.g. one per method) into one table.
 """
 
 from __future__ import annotations
@@ -59,7 +62,65 @@ def _eval(methods: list[str], data: str, out: Path, frames: int, seed: int, extr
     return table
 
 
+def _read(out: Path) -> dict[str, dict[str, float]]:
+    return _eval([], "", out, 0, 0, [], None, None)
+
+
+def _table(summary: dict[str, dict], sets: list[str], methods: list[str], frames: int) -> str:
+    lines = ["| method | " + " | ".join(f"{s} RRA@15 / RTA@15 / AUC@30" for s in sets) + " |",
+             "|---|" + "---:|" * len(sets)]
+    for m in methods:
+        cells = []
+        for s in sets:
+            r = summary.get(s, {}).get(m)
+            cells.append("-" if r is None else " / ".join(f"{r[k]:.1f}" for k in METRICS))
+        lines.append(f"| {m} | " + " | ".join(cells) + " |")
+    items = ", ".join(f"{s}: {next(iter(summary[s].values()))['items']}" for s in sets
+                      if summary.get(s))
+    lines += ["", f"Items per set (real photos: draws): {items}. {frames} frames, first "
+              "hypothesis, PoseDiffusion protocol."]
+    return "\n".join(lines)
+
+
+def report(dirs: list[Path], out: Path, frames: int) -> None:
+    """Merge the per-set results of several earlier runs of this script (one method each or
+    several) into ``out/summary.md`` / ``summary.json``."""
+    summary: dict[str, dict] = {}
+    methods: list[str] = []
+    order = ("proc", "heldout", "re10k", "v1", "apple", "fox")
+    for d in dirs:
+        for sub in sorted(p for p in d.iterdir() if (p / "metrics.json").is_file()):
+            name, _, seed = sub.name.partition("_seed")
+            table = _read(sub)
+            for m, r in table.items():
+                if m not in methods:
+                    methods.append(m)
+                acc = summary.setdefault(name, {}).setdefault(m, {"_draws": []})
+                acc["_draws"].append(r)
+    for name in summary:
+        for acc in summary[name].values():
+            draws = acc.pop("_draws")
+            for k in METRICS:
+                acc[k] = sum(r[k] for r in draws) / len(draws)
+            acc["items"] = len(draws) if len(draws) > 1 else draws[0]["items"]
+    sets = [s for s in order if s in summary]
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    text = _table(summary, sets, methods, frames)
+    (out / "summary.md").write_text(text + "\n")
+    print(text)
+
+
 def main() -> None:
+    if len(sys.argv) > 1 and sys.argv[1] == "report":
+        ap = argparse.ArgumentParser(description="merge earlier results")
+        ap.add_argument("report")
+        ap.add_argument("dirs", nargs="+", type=Path)
+        ap.add_argument("--out", type=Path, required=True)
+        ap.add_argument("--frames", type=int, default=10)
+        a = ap.parse_args()
+        report(a.dirs, a.out, a.frames)
+        return
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--method", action="append", required=True)
@@ -100,20 +161,9 @@ def main() -> None:
         }
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    methods = [_label(m) for m in args.method]
-    lines = ["| method | " + " | ".join(f"{s} RRA@15 / RTA@15 / AUC@30" for s in sets) + " |",
-             "|---|" + "---:|" * len(sets)]
-    for m in methods:
-        cells = []
-        for s in sets:
-            r = summary[s].get(m)
-            cells.append("-" if r is None else " / ".join(f"{r[k]:.1f}" for k in METRICS))
-        lines.append(f"| {m} | " + " | ".join(cells) + " |")
-    items = ", ".join(f"{s}: {next(iter(summary[s].values()))['items']}" for s in sets)
-    lines += ["", f"Items per set (real photos: draws): {items}. {args.frames} frames, first "
-              "hypothesis, PoseDiffusion protocol."]
-    (args.out / "summary.md").write_text("\n".join(lines) + "\n")
-    print("\n".join(lines))
+    text = _table(summary, sets, [_label(m) for m in args.method], args.frames)
+    (args.out / "summary.md").write_text(text + "\n")
+    print(text)
 
 
 if __name__ == "__main__":
