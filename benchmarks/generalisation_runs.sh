@@ -15,24 +15,42 @@ quacamfm synth data/synth_v1 --preset small --num-frames 24 --categories $SEEN_V
 OMP_NUM_THREADS=1 quacamfm train --preset cpu_v2 --data data/synth_proc --out runs/v2_main \
   --set feature_cache_dir=data/feature_cache_proc
 
-# 3. ablation arms and the paper's comparison on the new data: same budget for every arm
-#    (2000 steps of at most 64 images), one thread each
+# 3. ablation arms on the new data, same budget for every arm (2000 steps of at most 64 images,
+#    one thread each). PoseReg and Diffusion arms (--method posereg / diffusion) were planned but
+#    not run in the session's time.
 ARM="--steps 2000 --set data.images_per_batch=64"
-OMP_NUM_THREADS=1 quacamfm train --preset cpu_v2 --data data/synth_proc --out runs/abl_context \
-  $ARM --set feature_cache_dir=data/feature_cache_proc
-OMP_NUM_THREADS=1 quacamfm train --preset cpu_v2 --data data/synth_proc --out runs/abl_frame \
-  $ARM --set feature_cache_dir=data/feature_cache_proc --set model.tokens=frame \
-  --set model.patch_pool=0
-OMP_NUM_THREADS=1 quacamfm train --preset cpu_v2 --data data/synth_v1 --out runs/abl_v1data \
-  $ARM --set feature_cache_dir=data/feature_cache_v1
-OMP_NUM_THREADS=1 quacamfm train --preset cpu_v2 --data data/synth_proc --out runs/abl_lerp \
-  $ARM --set feature_cache_dir=data/feature_cache_proc --rotation-path lerp
-OMP_NUM_THREADS=1 quacamfm train --preset cpu_v2 --data data/synth_proc --out runs/abl_posereg \
-  $ARM --set feature_cache_dir=data/feature_cache_proc --method posereg
-OMP_NUM_THREADS=1 quacamfm train --preset cpu_v2 --data data/synth_proc --out runs/abl_diffusion \
-  $ARM --set feature_cache_dir=data/feature_cache_proc --method diffusion
+P="--data data/synth_proc --set feature_cache_dir=data/feature_cache_proc"
+OMP_NUM_THREADS=1 quacamfm train --preset cpu_v2 --out runs/abl_v1data $ARM \
+  --data data/synth_v1 --set feature_cache_dir=data/feature_cache_v1
+OMP_NUM_THREADS=1 quacamfm train --preset cpu_v2 --out runs/abl_frame $ARM $P \
+  --set model.tokens=frame --set model.patch_pool=0
+OMP_NUM_THREADS=1 quacamfm train --preset cpu_v2 --out runs/abl_context $ARM $P
+OMP_NUM_THREADS=1 quacamfm train --preset cpu_v2 --out runs/abl_lerp $ARM $P --rotation-path lerp
 
-# 4. the table (in-distribution, held-out style, RE10K-format walk-throughs, the version 1.0
-#    renderer, real apple and fox photos: 5 random subsets of 10)
-PYTHONPATH=src python benchmarks/generalisation.py --out out/gen_main \
-  --method New=quacamfm:runs/v2_main --method Old=quacamfm:src/quacamfm/assets/quacamfm_cpu.pt
+# 4. the table: in-distribution (25 test sequences per capture type), held-out style (100),
+#    RE10K-format walk-throughs (60), the version 1.0 renderer (52), real apple and fox photos
+#    (5 random subsets of 10); one folder per method, merged by `report`
+ev() {
+  PYTHONPATH=src python benchmarks/generalisation.py --out out/gen_abl/$1 --method "$1=$2" \
+    --sets proc,v1 --max-sequences 25
+  PYTHONPATH=src python benchmarks/generalisation.py --out out/gen_abl/$1 --method "$1=$2" \
+    --sets heldout,re10k,apple,fox --max-sequences 100
+}
+ev Random random
+ev Old quacamfm:src/quacamfm/assets/quacamfm_cpu.pt
+ev New quacamfm:runs/v2_main
+ev V1data quacamfm:runs/abl_v1data
+ev Frame quacamfm:runs/abl_frame
+ev Context quacamfm:runs/abl_context
+ev Lerp quacamfm-lerp:runs/abl_lerp
+PYTHONPATH=src python benchmarks/generalisation.py report out/gen_abl/* --out docs/generalisation
+
+# 5. steps and solver of the new model (held-out style, and 25 in-distribution sequences per type)
+for D in "unseen:heldout:" "seen:seen:--max-sequences 25"; do
+  IFS=: read -r SPLIT NAME MAX <<< "$D"
+  quacamfm eval --method New=quacamfm:runs/v2_main --data synthetic:data/synth_proc:$SPLIT \
+    --frames 10 $MAX --sweep steps=10,20,30,50,80 --protocol posediffusion --out out/sweep_steps_$NAME
+  quacamfm eval --method New=quacamfm:runs/v2_main --data synthetic:data/synth_proc:$SPLIT \
+    --frames 10 $MAX --steps 10 --sweep solver=euler,heun --protocol posediffusion \
+    --out out/sweep_solver10_$NAME
+done
