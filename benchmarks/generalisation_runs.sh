@@ -16,8 +16,7 @@ OMP_NUM_THREADS=1 quacamfm train --preset cpu_v2 --data data/synth_proc --out ru
   --set feature_cache_dir=data/feature_cache_proc
 
 # 3. ablation arms on the new data, same budget for every arm (2000 steps of at most 64 images,
-#    one thread each). PoseReg and Diffusion arms (--method posereg / diffusion) were planned but
-#    not run in the session's time.
+#    one thread each)
 ARM="--steps 2000 --set data.images_per_batch=64"
 P="--data data/synth_proc --set feature_cache_dir=data/feature_cache_proc"
 OMP_NUM_THREADS=1 quacamfm train --preset cpu_v2 --out runs/abl_v1data $ARM \
@@ -26,6 +25,8 @@ OMP_NUM_THREADS=1 quacamfm train --preset cpu_v2 --out runs/abl_frame $ARM $P \
   --set model.tokens=frame --set model.patch_pool=0
 OMP_NUM_THREADS=1 quacamfm train --preset cpu_v2 --out runs/abl_context $ARM $P
 OMP_NUM_THREADS=1 quacamfm train --preset cpu_v2 --out runs/abl_lerp $ARM $P --rotation-path lerp
+OMP_NUM_THREADS=1 quacamfm train --preset cpu_v2 --out runs/abl_posereg $ARM $P --method posereg
+OMP_NUM_THREADS=1 quacamfm train --preset cpu_v2 --out runs/abl_diffusion $ARM $P --method diffusion
 
 # 4. the table: in-distribution (25 test sequences per capture type), held-out style (100),
 #    RE10K-format walk-throughs (60), the version 1.0 renderer (52), real apple and fox photos
@@ -43,6 +44,8 @@ ev V1data quacamfm:runs/abl_v1data
 ev Frame quacamfm:runs/abl_frame
 ev Context quacamfm:runs/abl_context
 ev Lerp quacamfm-lerp:runs/abl_lerp
+ev PoseReg posereg:runs/abl_posereg
+ev Diffusion diffusion:runs/abl_diffusion
 PYTHONPATH=src python benchmarks/generalisation.py report out/gen_abl/* --out docs/generalisation
 
 # 5. steps and solver of the new model (held-out style, and 25 in-distribution sequences per type)
