@@ -8,6 +8,7 @@ from __future__ import annotations
 import pytest
 import torch
 from tiny_run import untrained_run
+from toy_scene import CHANNELS, GRID, toy_loss_drop
 
 from quacamfm.configs.model import ModelConfig, field_help
 from quacamfm.geometry.canonical import to_reference_frame
@@ -305,23 +306,6 @@ def test_context_checkpoint_predicts(method, tmp_path):
 def test_context_trunk_learns_a_toy_scene():
     """Like tests/models/test_models_learn.py, with context tokens: features that encode the
     cameras (a random linear map of the pose) on a 2 x 2 grid of 6 channels; the loss falls."""
-    S, N, g_, c_ = 16, 3, 2, 6
-    gen = torch.Generator().manual_seed(0)
-    q = torch.randn(S, N, 4, generator=gen)
-    R = quat_to_rotmat(q / q.norm(dim=-1, keepdim=True))
-    R, t = to_reference_frame(R, torch.randn(S, N, 3, generator=gen), ref=0)
-    R, t = R.float(), t.float()
-    W = torch.randn(12, c_ * g_ * g_, generator=gen) / 12 ** 0.5
-    feats = torch.cat([R.flatten(-2), t], -1) @ W
-    m = ctx_model("quacamfm", feat_dim=c_ * g_ * g_, feature_grid=g_, time_repeats=4)
-    opt = torch.optim.Adam(m.parameters(), lr=3e-3)
-    batch = {"features": feats, "R_cam_from_world": R, "t_cam_from_world": t}
-    losses = []
-    for _ in range(120):
-        loss, _ = m.compute_loss(batch, gen)
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
-        losses.append(float(loss.detach()))
-    first, last = sum(losses[:10]) / 10, sum(losses[-10:]) / 10
+    m = ctx_model("quacamfm", feat_dim=CHANNELS * GRID * GRID, feature_grid=GRID, time_repeats=4)
+    first, last = toy_loss_drop(m)
     assert last < 0.7 * first, (first, last)
