@@ -7,7 +7,13 @@ on an arc looking at the cube. World +Z is up; cameras are OpenCV ``cam_from_wor
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
+from PIL import Image
+
+from quacamfm.io import NamedCameras, write_cameras
+from quacamfm.io.named import cameras_from_arrays
 
 
 def _noise_texture(rng: np.random.Generator, size: int = 512) -> np.ndarray:
@@ -112,3 +118,19 @@ def render_views(n: int = 5, hw: tuple[int, int] = (240, 320), f: float = 300.0,
     scene = Scene(seed)
     out = [scene.render(R[k], t[k], f, hw) for k in range(n)]
     return [o[0] for o in out], [o[1] for o in out], R, t, f
+
+
+def write_photo_folder(folder, images, R, t, f: float, hw: tuple[int, int]) -> list[str]:
+    """Write rendered ``images`` as ``folder/images/view<k>.png`` with their true pinhole cameras
+    (focal ``f``, principal point at the image centre) in ``folder/transforms.json``; returns
+    the image names."""
+    folder = Path(folder)
+    (folder / "images").mkdir(parents=True)
+    names = [f"view{k}.png" for k in range(len(images))]
+    for name, im in zip(names, images, strict=True):
+        Image.fromarray(im).save(folder / "images" / name)
+    n = len(names)
+    cams = cameras_from_arrays(R, t, np.full((n, 2), f), np.tile([hw[1] / 2, hw[0] / 2], (n, 1)),
+                               np.tile(hw, (n, 1)))
+    write_cameras(folder / "transforms.json", NamedCameras(names, cams), fmt="transforms")
+    return names

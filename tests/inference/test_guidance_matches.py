@@ -9,8 +9,7 @@ import warnings
 import numpy as np
 import pytest
 import torch
-from PIL import Image
-from sfm_scene import render_views
+from sfm_scene import render_views, write_photo_folder
 from tiny_run import untrained_run
 
 import quacamfm.inference.guidance_matches as gm
@@ -19,8 +18,6 @@ from quacamfm.extras import MissingExtraError
 from quacamfm.geometry.epipolar import intrinsics_matrices, sampson_errors
 from quacamfm.inference.guidance import GuidanceConfig, parse_guidance_options
 from quacamfm.inference.guidance_matches import GuidanceMatcher, to_crop_pixels
-from quacamfm.io import NamedCameras, write_cameras
-from quacamfm.io.named import cameras_from_arrays
 from quacamfm.matching import base as matching_base
 from quacamfm.methods import build_predictor
 
@@ -38,15 +35,7 @@ def scene(tmp_path_factory):
     root = tmp_path_factory.mktemp("guided_matches")
     images, _, R, t, f = render_views(4, hw=HW, f=F, span_deg=40.0)
     folder = root / "photos"
-    (folder / "images").mkdir(parents=True)
-    names = []
-    for k, im in enumerate(images):
-        names.append(f"view{k}.png")
-        Image.fromarray(im).save(folder / "images" / names[-1])
-    n = len(names)
-    cams = cameras_from_arrays(R, t, np.full((n, 2), f), np.tile([HW[1] / 2, HW[0] / 2], (n, 1)),
-                               np.tile(HW, (n, 1)))
-    write_cameras(folder / "transforms.json", NamedCameras(names, cams), fmt="transforms")
+    write_photo_folder(folder, images, R, t, f, HW)
     return folder, untrained_run(root / "run")
 
 

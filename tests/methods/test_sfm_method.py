@@ -10,13 +10,11 @@ import numpy as np
 import pytest
 import torch
 from PIL import Image
-from sfm_scene import render_views
+from sfm_scene import render_views, write_photo_folder
 from tiny_run import untrained_run
 
 from quacamfm.app.predict import predict_folder
 from quacamfm.data.photos import PhotoFolder
-from quacamfm.io import NamedCameras, write_cameras
-from quacamfm.io.named import cameras_from_arrays
 from quacamfm.methods import build_predictor
 
 pytest.importorskip("pycolmap", reason='needs the colmap extra: pip install "quacamfm[colmap]"')
@@ -31,15 +29,7 @@ def scene(tmp_path_factory):
     root = tmp_path_factory.mktemp("sfm_method")
     images, _, R, t, f = render_views(5, hw=HW, span_deg=40.0)
     folder = root / "photos"
-    (folder / "images").mkdir(parents=True)
-    names = []
-    for k, im in enumerate(images):
-        names.append(f"view{k}.png")
-        Image.fromarray(im).save(folder / "images" / names[-1])
-    n = len(names)
-    cams = cameras_from_arrays(R, t, np.full((n, 2), f), np.tile([HW[1] / 2, HW[0] / 2], (n, 1)),
-                               np.tile(HW, (n, 1)))
-    write_cameras(folder / "transforms.json", NamedCameras(names, cams), fmt="transforms")
+    write_photo_folder(folder, images, R, t, f, HW)
     return folder, untrained_run(root / "run"), R
 
 
