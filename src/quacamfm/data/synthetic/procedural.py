@@ -54,6 +54,7 @@ from .render import (
     Primitive,
     Scene,
 )
+from .shapes import random_color, random_unit, rot_y
 from .textures import random_texture
 from .trajectory import look_at, orbit_cameras, smooth_signal
 
@@ -88,19 +89,14 @@ def _hsv(h: float, s: float, v: float) -> tuple[float, float, float]:
 
 
 def _color(rng: np.random.Generator, sat=(0.2, 0.9), val=(0.35, 0.95)):
-    return _hsv(rng.uniform(), rng.uniform(*sat), rng.uniform(*val))
-
-
-def _unit(rng: np.random.Generator) -> np.ndarray:
-    v = rng.normal(size=3)
-    return v / np.linalg.norm(v)
+    return random_color(rng, sat, val)
 
 
 def _frame_from_y(v: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     """A rotation (columns = local axes in world) whose local +Y is the unit vector ``v``, with
     a random twist about it."""
     y = v / np.linalg.norm(v)
-    a = _unit(rng)
+    a = random_unit(rng)
     if abs(float(a @ y)) > 0.9:
         a = np.array([1.0, 0.0, 0.0]) if abs(y[0]) < 0.9 else np.array([0.0, 0.0, 1.0])
     x = np.cross(a, y)
@@ -109,18 +105,13 @@ def _frame_from_y(v: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     return np.stack([x, y, z], axis=1)
 
 
-def _rot_y(a: float) -> np.ndarray:
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
-
-
 def _material(rng: np.random.Generator, pool: _Pool, heldout: bool, banded: bool = False
               ) -> dict:
     c1, c2 = _color(rng), _color(rng)
-    waves = tuple((*(float(x) for x in _unit(rng)), float(rng.uniform(0, 2 * math.pi)))
+    waves = tuple((*(float(x) for x in random_unit(rng)), float(rng.uniform(0, 2 * math.pi)))
                   for _ in range(3))
     mat = {"color1": c1, "color2": c2, "tex_freq": float(rng.uniform(2.0, 8.0)),
-           "tex_axis": tuple(float(x) for x in _unit(rng)), "tex_waves": waves}
+           "tex_axis": tuple(float(x) for x in random_unit(rng)), "tex_waves": waves}
     if banded:
         mat.update(texture=int(rng.choice([TEX_PLAIN, TEX_STRIPES, TEX_STRIPES])),
                    tex_axis=(0.0, 1.0, 0.0))
@@ -182,7 +173,7 @@ def _normalised(prims: list[Primitive], radius: float, yaw: float,
     lo, hi = _bounds(prims)
     r = 0.5 * float(np.linalg.norm(hi - lo))
     s = radius / max(r, 1e-6)
-    R = _rot_y(yaw)
+    R = rot_y(yaw)
     out = _transformed(prims, R, np.zeros(3), s)
     lo, hi = _bounds(out)
     c = 0.5 * (lo + hi)
@@ -203,7 +194,7 @@ def _composition(rng: np.random.Generator, pool: _Pool) -> list[Primitive]:
     base_scale = rng.uniform(0.25, 0.5)
     k0 = kinds[int(rng.integers(3))]
     prims = [_prim(k0, (0.0, 0.0, 0.0), _size(rng, k0, base_scale),
-                   _rot_y(rng.uniform(0, 2 * math.pi)), **_material(rng, pool, False))]
+                   rot_y(rng.uniform(0, 2 * math.pi)), **_material(rng, pool, False))]
     for _ in range(int(rng.integers(1, 7))):
         parent = prims[int(rng.integers(len(prims)))]
         lo, hi = parent.aabb()
@@ -217,7 +208,8 @@ def _composition(rng: np.random.Generator, pool: _Pool) -> list[Primitive]:
             point = c + np.array([math.cos(ang) * half[0], rng.uniform(-0.8, 0.8) * half[1],
                                   math.sin(ang) * half[2]])
         kind = kinds[int(rng.integers(3))]
-        tilt = _frame_from_y(np.array([0.0, 1.0, 0.0]) + rng.uniform(0, 1.2) * _unit(rng), rng)
+        lean = rng.uniform(0, 1.2) * random_unit(rng)
+        tilt = _frame_from_y(np.array([0.0, 1.0, 0.0]) + lean, rng)
         prims.append(_prim(kind, point, _size(rng, kind, base_scale * rng.uniform(0.25, 0.8)),
                            tilt, **_material(rng, pool, False)))
     return prims

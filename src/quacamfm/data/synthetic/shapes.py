@@ -36,6 +36,9 @@ __all__ = [
     "build_object",
     "build_environment",
     "build_scene",
+    "random_color",
+    "random_unit",
+    "rot_y",
 ]
 
 Vec = tuple[float, float, float]
@@ -47,7 +50,8 @@ def _rot_x(a: float) -> np.ndarray:
     return np.array([[1, 0, 0], [0, c, -s], [0, s, c]], dtype=np.float64)
 
 
-def _rot_y(a: float) -> np.ndarray:
+def rot_y(a: float) -> np.ndarray:
+    """Rotation by ``a`` radians about the world +Y axis."""
     c, s = math.cos(a), math.sin(a)
     return np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]], dtype=np.float64)
 
@@ -63,15 +67,20 @@ _Y_TO_X = _rot_z(-math.pi / 2)
 _Y_TO_Z = _rot_x(math.pi / 2)
 
 
-def _color(rng: np.random.Generator, sat=(0.35, 0.9), val=(0.45, 0.95)) -> Vec:
+def random_color(rng: np.random.Generator, sat=(0.35, 0.9), val=(0.45, 0.95)) -> Vec:
+    """An RGB colour of uniform hue and saturation / value uniform in ``sat`` / ``val``."""
     h = rng.uniform(0.0, 1.0)
     r, g, b = colorsys.hsv_to_rgb(h, rng.uniform(*sat), rng.uniform(*val))
     return (float(r), float(g), float(b))
 
 
-def _unit(rng: np.random.Generator) -> np.ndarray:
+def random_unit(rng: np.random.Generator) -> np.ndarray:
+    """A uniformly random unit 3-vector."""
     v = rng.normal(size=3)
     return v / np.linalg.norm(v)
+
+
+_rot_y, _color, _unit = rot_y, random_color, random_unit
 
 
 def _material(rng: np.random.Generator, textures=(TEX_PLAIN, TEX_STRIPES, TEX_CHECKER, TEX_BLOBS),
