@@ -16,9 +16,9 @@ from sfm_scene import arc_cameras, render_views
 from quacamfm.geometry.alignment import align_poses, apply_similarity, rotation_mean, umeyama
 from quacamfm.matching import build_matcher
 from quacamfm.sfm import Provenance, SfmOptions, reconstruct
-from quacamfm.sfm.calibration import estimate_focal_ratio
+from quacamfm.sfm.calibration import estimate_focal_ratio, estimate_focal_ratio_cycles
 from quacamfm.sfm.placement import place_two_view
-from quacamfm.sfm.verify import PairGeometry
+from quacamfm.sfm.verify import PairGeometry, refit_uncalibrated
 
 pytest.importorskip("pycolmap")
 HW = (240, 320)
@@ -141,13 +141,13 @@ def test_place_two_view_from_exact_pairs():
                               None).any()
 
 
-def test_self_calibration_recovers_the_focal():
-    rng = np.random.default_rng(0)
-    hw = np.array([[480.0, 640.0]] * 4)
-    f_true = 0.8 * 640
+def _projected_views(n: int = 4, f_true: float = 0.8 * 640, seed: int = 0, yaw: float = 0.25):
+    """Noisy projections (0.5 px) of one point cloud into ``n`` 640 x 480 views; returns the
+    views and their true ``R_cam_from_world``, ``t_cam_from_world``."""
+    rng = np.random.default_rng(seed)
     X = rng.uniform([-3, -2, 2], [3, 2, 8], (300, 3))  # depth varies, fills the view
-    Rs = [Rotation.from_rotvec([0.0, 0.25 * (k - 1.5), 0.05 * k]).as_matrix() for k in range(4)]
-    Cs = [np.array([1.2 * (k - 1.5), 0.2 * k, 0.0]) for k in range(4)]
+    Rs = [Rotation.from_rotvec([0.0, yaw * (k - 1.5), 0.05 * k]).as_matrix() for k in range(n)]
+    Cs = [np.array([1.2 * (k - 1.5), 0.2 * k, 0.0]) for k in range(n)]
 
     def project(R, C):
         x = (X - C) @ R.T
@@ -155,6 +155,13 @@ def test_self_calibration_recovers_the_focal():
         return uv + 0.5 * rng.standard_normal(uv.shape)
 
     views = [project(R, C) for R, C in zip(Rs, Cs, strict=True)]
+    return views, np.stack(Rs), np.stack([-R @ C for R, C in zip(Rs, Cs, strict=True)])
+
+
+def test_self_calibration_recovers_the_focal():
+    rng = np.random.default_rng(0)
+    hw = np.array([[480.0, 640.0]] * 4)
+    views, _, _ = _projected_views()
     pts = [(i, j, views[i], views[j]) for i in range(4) for j in range(i + 1, 4)]
     est = estimate_focal_ratio(pts, hw)
     assert est.phi is not None and abs(est.phi / 0.8 - 1) < 0.1  # within one grid step
@@ -163,6 +170,64 @@ def test_self_calibration_recovers_the_focal():
              for i, j, _, _ in pts[:3]]
     assert estimate_focal_ratio(noise, hw).phi is None
     assert estimate_focal_ratio([], hw).phi is None
+
+
+def test_cycle_self_calibration_recovers_the_focal():
+    hw = np.array([[480.0, 640.0]] * 3)
+    views, _, _ = _projected_views(3, f_true=0.7 * 640, seed=1, yaw=0.7)
+    pts = [(i, j, views[i], views[j]) for i in range(3) for j in range(i + 1, 3)]
+    est = estimate_focal_ratio_cycles(pts, hw)
+    assert est.num_triplets == 1 and len(est.cycle_deg) == 15
+    assert est.method == "cycles" and abs(est.phi / 0.7 - 1) < 0.1  # within one grid step
+    assert min(est.cycle_deg) < 2.0  # the true focal closes the cycle
+    # a pair given the other way round is the same triplet
+    flipped = [(j, i, b, a) if (i, j) == (0, 2) else (i, j, a, b) for i, j, a, b in pts]
+    assert abs(estimate_focal_ratio_cycles(flipped, hw).phi - est.phi) < 1e-9
+    # no triplet (two pairs only) or random matches: the guess is kept
+    none = estimate_focal_ratio_cycles(pts[:2], hw)
+    assert none.phi is None and none.num_triplets == 0
+    rng = np.random.default_rng(2)
+    noise = [(i, j, rng.uniform(0, 640, (100, 2)), rng.uniform(0, 640, (100, 2)))
+             for i, j, _, _ in pts]
+    assert estimate_focal_ratio_cycles(noise, hw).phi is None
+
+
+class _Cams:
+    """The part of a Workspace that :func:`refit_uncalibrated` reads: ``camera(k)``."""
+
+    def __init__(self, f: float) -> None:
+        import pycolmap
+
+        self.cam = pycolmap.Camera.create_from_model_name(1, "SIMPLE_PINHOLE", f, 640, 480)
+        self.cam.params = np.array([f, 320.0, 240.0])
+
+    def camera(self, k: int):
+        return self.cam
+
+
+def test_refit_uncalibrated_poses_with_trusted_intrinsics():
+    from quacamfm.matching import Features
+
+    f = 0.8 * 640
+    views, R, t = _projected_views(2, f_true=f, seed=3)
+    feats = [Features(v, np.zeros((len(v), 8), np.float32), np.ones(len(v)), (480, 640))
+             for v in views]
+    inl = np.stack([np.arange(300), np.arange(300)], axis=1)
+    wrong = Rotation.from_rotvec([0.0, 0.5, 0.0]).as_matrix()
+
+    def pair(config):
+        return PairGeometry(0, 1, config, 300, None, wrong, np.array([1.0, 0, 0]), 5.0, inl)
+
+    pairs = [pair("UNCALIBRATED"), pair("CALIBRATED")]
+    assert refit_uncalibrated(_Cams(f), pairs, feats, [True, True]) == 1
+    R_true = R[1] @ R[0].T
+    assert _angle(pairs[0].R_j_from_i.T @ R_true) < 0.5  # re-estimated with the intrinsics
+    t_true = (t[1] - R_true @ t[0]) / np.linalg.norm(t[1] - R_true @ t[0])
+    assert pairs[0].t_j_from_i @ t_true > 0.999
+    assert pairs[1].R_j_from_i is wrong  # only UNCALIBRATED pairs are touched
+    untrusted = [pair("UNCALIBRATED")]
+    assert refit_uncalibrated(_Cams(f), untrusted, feats, [True, False]) == 0
+    assert untrusted[0].R_j_from_i is wrong  # a guessed focal: COLMAP's pose is kept
 
 
 def test_alignment_helpers():

@@ -16,6 +16,16 @@ prefer it clearly: its inlier count exceeds the guess's by more than twice the c
 curve -- few matches, or a configuration where the focal length is not observable, as when
 the optical axes meet at one point -- keeps the guess. Bundle adjustment refines the value
 either way.
+
+Where that curve is flat, the rotations can still decide (:func:`estimate_focal_ratio_cycles`):
+a wrong focal length bends every relative rotation estimated from the matches, so the rotations
+of three views, composed around their cycle, no longer close (``R_jk R_ij != R_ik``). For each
+``phi`` of the grid the relative rotation of every pair is estimated (pycolmap LO-RANSAC on the
+tangent Sampson error, 4 px); the score of ``phi`` is the median cycle error of the triplets
+among the verified pairs. The estimate replaces the guess only when its cycles close (median
+under ``max_cycle_deg``, 5 degrees: a few times the rotation noise of a verified pair) while the
+guess's do not (median more than twice that): a configuration where the rotations do not
+depend on the focal length closes at every ``phi`` and keeps the guess.
 """
 
 from __future__ import annotations
@@ -27,7 +37,8 @@ import numpy as np
 
 from quacamfm.matching import require
 
-__all__ = ["FocalEstimate", "essential_inliers", "estimate_focal_ratio", "PHI_GRID"]
+__all__ = ["FocalEstimate", "essential_inliers", "estimate_focal_ratio",
+           "estimate_focal_ratio_cycles", "relative_rotation", "PHI_GRID"]
 
 #: the focal ratios tried
 PHI_GRID = np.geomspace(0.45, 2.0, 15)
@@ -37,13 +48,49 @@ PHI_GRID = np.geomspace(0.45, 2.0, 15)
 class FocalEstimate:
     """``phi``: the focal ratio to use (``None``: keep the guess); ``best_phi``: the grid value
     with the most E-inliers; ``inliers``: ``(len(PHI_GRID),)`` totals; ``at_guess``: the total
-    at the guess; ``num_pairs``: pairs used."""
+    at the guess; ``num_pairs``: pairs used; ``method``: what decided (``"essential"``,
+    ``"cycles"``, or ``None`` when the guess is kept); ``cycle_deg``: ``(len(PHI_GRID),)``
+    median cycle errors when the cycles were tried (else ``None``); ``num_triplets``: triplets
+    used."""
 
     phi: float | None
     best_phi: float | None
     inliers: list[int]
     at_guess: int
     num_pairs: int
+    method: str | None = None
+    cycle_deg: list[float] | None = None
+    num_triplets: int = 0
+
+
+def _pinhole(pycolmap, hw: Sequence[float], f: float):
+    h, w = hw
+    cam = pycolmap.Camera.create_from_model_name(0, "SIMPLE_PINHOLE", float(f), int(w), int(h))
+    cam.params = np.array([float(f), w / 2.0, h / 2.0])
+    return cam
+
+
+def _ransac(pycolmap, max_error: float, seed: int, trials: int = 2000):
+    opts = pycolmap.RANSACOptions()
+    opts.max_error = float(max_error)
+    opts.random_seed = int(seed)
+    opts.max_num_trials = trials  # verified pairs: about 200 trials suffice at 50% inliers
+    return opts
+
+
+def relative_rotation(points_i: np.ndarray, points_j: np.ndarray, hw_i: Sequence[float],
+                      hw_j: Sequence[float], focal_i: float, focal_j: float,
+                      max_error: float = 4.0, seed: int = 0) -> np.ndarray | None:
+    """``R_j_from_i`` (3, 3) of one pair with these focal lengths (principal points at the
+    centres), or ``None`` when no pose is found."""
+    pycolmap = require("pycolmap", extra="matching")
+    res = pycolmap.estimate_relative_pose(
+        _pinhole(pycolmap, hw_i, focal_i), np.asarray(points_i, np.float64),
+        _pinhole(pycolmap, hw_j, focal_j), np.asarray(points_j, np.float64),
+        _ransac(pycolmap, max_error, seed))
+    if res is None:
+        return None
+    return np.asarray(res["cam2_from_cam1"].rotation.matrix(), dtype=np.float64)
 
 
 def essential_inliers(points_i: np.ndarray, points_j: np.ndarray, hw_i: Sequence[float],
@@ -51,19 +98,11 @@ def essential_inliers(points_i: np.ndarray, points_j: np.ndarray, hw_i: Sequence
                       max_error: float = 4.0, seed: int = 0) -> int:
     """E-inliers of one pair with these focal lengths (principal points at the centres)."""
     pycolmap = require("pycolmap", extra="matching")
-    cams = []
-    for (h, w), f in ((hw_i, focal_i), (hw_j, focal_j)):
-        cam = pycolmap.Camera.create_from_model_name(0, "SIMPLE_PINHOLE", float(f), int(w),
-                                                     int(h))
-        cam.params = np.array([float(f), w / 2.0, h / 2.0])
-        cams.append(cam)
-    opts = pycolmap.RANSACOptions()
-    opts.max_error = float(max_error)
-    opts.random_seed = int(seed)
-    opts.max_num_trials = 2000  # verified pairs: about 200 trials suffice at 50% inliers
     res = pycolmap.estimate_essential_matrix(np.asarray(points_i, np.float64),
-                                             np.asarray(points_j, np.float64), cams[0], cams[1],
-                                             opts)
+                                             np.asarray(points_j, np.float64),
+                                             _pinhole(pycolmap, hw_i, focal_i),
+                                             _pinhole(pycolmap, hw_j, focal_j),
+                                             _ransac(pycolmap, max_error, seed))
     return 0 if res is None else int(res["num_inliers"])
 
 
@@ -102,4 +141,65 @@ def estimate_focal_ratio(pair_points: Sequence[tuple[int, int, np.ndarray, np.nd
     k = int(np.argmax(counts))
     better = counts[k] - at_guess > 2.0 * np.sqrt(max(at_guess, 1))
     best = float(PHI_GRID[k])
-    return FocalEstimate(best if better else None, best, counts, at_guess, len(use))
+    return FocalEstimate(best if better else None, best, counts, at_guess, len(use),
+                         "essential" if better else None)
+
+
+def _angle_deg(M: np.ndarray) -> float:
+    return float(np.degrees(np.arccos(np.clip((np.trace(M) - 1.0) / 2.0, -1.0, 1.0))))
+
+
+def estimate_focal_ratio_cycles(pair_points: Sequence[tuple[int, int, np.ndarray, np.ndarray]],
+                                sizes_hw: np.ndarray, known_focal: np.ndarray | None = None,
+                                guess: float = 1.2, max_pairs: int = 15,
+                                max_triplets: int = 20, max_cycle_deg: float = 5.0,
+                                max_error: float = 4.0, seed: int = 0) -> FocalEstimate:
+    """The shared focal ratio that closes the rotation cycles of view triplets (module
+    docstring); ``phi`` is ``None`` (keep the guess) without a triplet or a clear decision.
+
+    Args: as :func:`estimate_focal_ratio`; ``max_pairs`` pairs with the most matches form the
+        triplets, at most ``max_triplets`` of them (those with the most matches).
+    """
+    sizes_hw = np.asarray(sizes_hw, dtype=np.float64).reshape(-1, 2)
+    n = len(sizes_hw)
+    known = np.full(n, np.nan) if known_focal is None else np.asarray(known_focal, np.float64)
+    use = [p for p in sorted(pair_points, key=lambda p: -len(p[2]))[:max_pairs]
+           if len(p[2]) >= 8]
+    by_pair = {(min(i, j), max(i, j)): (i, j, a, b) for i, j, a, b in use}
+    triplets = []
+    views = sorted({v for key in by_pair for v in key})
+    for x, i in enumerate(views):
+        for y, j in enumerate(views[x + 1:], x + 1):
+            for k in views[y + 1:]:
+                if (i, j) in by_pair and (j, k) in by_pair and (i, k) in by_pair:
+                    size = sum(len(by_pair[q][2]) for q in ((i, j), (j, k), (i, k)))
+                    triplets.append((size, i, j, k))
+    triplets = [tr[1:] for tr in sorted(triplets, reverse=True)[:max_triplets]]
+    if not triplets:
+        return FocalEstimate(None, None, [], 0, len(use), None, None, 0)
+    needed = sorted({q for i, j, k in triplets for q in ((i, j), (j, k), (i, k))})
+
+    def median_cycle(phi: float) -> float:
+        rot: dict[tuple[int, int], np.ndarray | None] = {}
+        for q in needed:
+            i, j, a, b = by_pair[q]
+            fi = known[i] if np.isfinite(known[i]) else phi * sizes_hw[i].max()
+            fj = known[j] if np.isfinite(known[j]) else phi * sizes_hw[j].max()
+            R = relative_rotation(a, b, sizes_hw[i], sizes_hw[j], fi, fj, max_error, seed)
+            if R is not None and (i, j) != q:  # stored the other way round
+                R = R.T
+            rot[q] = R  # R_{q[1]} from R_{q[0]}
+        errs = []
+        for i, j, k in triplets:
+            Rij, Rjk, Rik = rot[(i, j)], rot[(j, k)], rot[(i, k)]
+            errs.append(180.0 if Rij is None or Rjk is None or Rik is None
+                        else _angle_deg(Rjk @ Rij @ Rik.T))
+        return float(np.median(errs))
+
+    cycles = [median_cycle(p) for p in PHI_GRID]
+    at_guess = median_cycle(guess)
+    k = int(np.argmin(cycles))
+    decided = cycles[k] <= max_cycle_deg and at_guess > 2.0 * max_cycle_deg
+    best = float(PHI_GRID[k])
+    return FocalEstimate(best if decided else None, best, [], 0, len(use),
+                         "cycles" if decided else None, cycles, len(triplets))

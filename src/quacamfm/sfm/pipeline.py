@@ -8,8 +8,11 @@ for every camera.
 2. cameras: the caller's intrinsics (fixed), else EXIF focal lengths, else the guess
    ``focal_guess * longer side``; COLMAP groups images of one size and focal into one camera;
 3. two-view verification (pycolmap); where no focal is known, a shared focal ratio from the
-   essential-matrix inlier counts of the verified pairs when the data prefer one clearly
-   (:mod:`.calibration`), then verification again with it;
+   essential-matrix inlier counts of the verified pairs when the data prefer one clearly, else
+   from the rotation cycles of view triplets when they close clearly (:mod:`.calibration`),
+   then verification again with it; where the intrinsics are trusted (given, EXIF or
+   self-calibrated), the poses of ``UNCALIBRATED`` pairs are re-estimated with them
+   (:func:`.verify.refit_uncalibrated`);
 4. mapping (pycolmap incremental or global mapper; bundle adjustment refines estimated
    intrinsics);
 5. cameras the mapper did not register: from two-view geometry with posed cameras
@@ -40,11 +43,11 @@ from quacamfm.matching import (
     select_pairs,
 )
 
-from .calibration import FocalEstimate, estimate_focal_ratio
+from .calibration import FocalEstimate, estimate_focal_ratio, estimate_focal_ratio_cycles
 from .mapping import camera_intrinsics, run_mapper
 from .placement import place_by_prior, place_two_view, prior_agrees
 from .result import Provenance, SfmOptions, SfmResult
-from .verify import verify_pairs
+from .verify import refit_uncalibrated, verify_pairs
 from .workspace import CameraGuess, Workspace
 
 __all__ = ["reconstruct"]
@@ -82,6 +85,12 @@ def _self_calibrate(ws: Workspace, pairs: list, unknown: np.ndarray,
         pts.append((p.i, p.j, features[p.i].keypoints[m.idx_i], features[p.j].keypoints[m.idx_j]))
     est = estimate_focal_ratio(pts, hw, known, guess=opts.focal_guess,
                                max_error=opts.ransac_max_error, seed=opts.seed)
+    if est.phi is None and opts.calibrate_by_cycles:  # a flat inlier curve: cycles decide
+        cyc = estimate_focal_ratio_cycles(pts, hw, known, guess=opts.focal_guess,
+                                          max_pairs=10, max_error=opts.ransac_max_error,
+                                          seed=opts.seed)
+        est = dataclasses.replace(est, phi=cyc.phi, method=cyc.method,
+                                  cycle_deg=cyc.cycle_deg, num_triplets=cyc.num_triplets)
     if est.phi is None:
         return est
     done = set()
@@ -178,6 +187,11 @@ def reconstruct(
                 else:
                     keep.append(p)
             geo = keep
+        refitted = 0
+        if opts.refit_uncalibrated:
+            trusted = [s != CameraGuess.GUESS for s in source]
+            refitted = refit_uncalibrated(ws, geo, features, trusted, opts.ransac_max_error,
+                                          opts.seed)
         times["verify_s"] = time.perf_counter() - t1
         t2 = time.perf_counter()
         mapped = run_mapper(ws, opts)
@@ -202,6 +216,7 @@ def reconstruct(
     times["total_s"] = time.perf_counter() - t0
     info = {"times": times, "mapper": opts.mapper, "num_pairs_matched": len(matches),
             "num_pairs_verified": len(geo), "num_pairs_dropped_uncalibrated": dropped,
+            "num_pairs_refitted": refitted,
             "num_models": mapped.num_models, "prior_agrees": credible,
             "num_points3D": mapped.num_points3D, "focal_ratio_self_calibrated": phi,
             "focal_estimate": None if focal_est is None else dataclasses.asdict(focal_est),

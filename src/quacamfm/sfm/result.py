@@ -37,6 +37,16 @@ class SfmOptions:
             where neither EXIF nor the caller gives it.
         self_calibrate: estimate a shared focal-length ratio from the verified matches where
             no focal is known (:mod:`quacamfm.sfm.calibration`).
+        calibrate_by_cycles: where the essential-matrix inlier counts do not decide the focal
+            ratio, let the rotation cycles of view triplets decide
+            (:func:`quacamfm.sfm.calibration.estimate_focal_ratio_cycles`). Off by default: on
+            the rendered validation set (``benchmarks/sfm_synthetic.py``, N = 3) it decided in
+            8-15% of the runs and moved AUC@30 by -1.4 (XFeat) and +1.8 (SIFT) points.
+        refit_uncalibrated: re-estimate the relative pose of COLMAP ``UNCALIBRATED`` pairs
+            with the intrinsics where those are trusted (given, EXIF, self-calibrated), for
+            two-view placement (:func:`quacamfm.sfm.verify.refit_uncalibrated`). Off by
+            default: with the true intrinsics given it moved AUC@30 on the same set by +0.7
+            (XFeat) and +0.3 (SIFT) points, within the noise of 72 runs.
         refine_intrinsics: let bundle adjustment refine estimated focal lengths (never given
             ones).
         drop_uncalibrated: where every focal length is known (given, EXIF or
@@ -58,6 +68,8 @@ class SfmOptions:
     camera_model: str = "SIMPLE_RADIAL"
     focal_guess: float = 1.2
     self_calibrate: bool = True
+    calibrate_by_cycles: bool = False
+    refit_uncalibrated: bool = False
     refine_intrinsics: bool = True
     drop_uncalibrated: bool = False
     min_inliers: int = 15

@@ -17,7 +17,7 @@ from quacamfm.matching import require
 
 from .workspace import Workspace
 
-__all__ = ["PairGeometry", "verify_pairs", "POSE_CONFIGS"]
+__all__ = ["PairGeometry", "verify_pairs", "refit_uncalibrated", "POSE_CONFIGS"]
 
 #: configurations whose relative pose is meaningful (E or F with a baseline; PLANAR is a
 #: plane seen with a baseline; PANORAMIC / PLANAR_OR_PANORAMIC may be pure rotation)
@@ -100,3 +100,41 @@ def _config_name(g: Any) -> str:
     import pycolmap
 
     return pycolmap.TwoViewGeometryConfiguration(int(g.config)).name
+
+
+def refit_uncalibrated(ws: Workspace, pairs: list[PairGeometry], features: Any,
+                       trusted: list[bool], max_error: float = 4.0, seed: int = 0) -> int:
+    """Re-estimate, in place, the relative pose of ``UNCALIBRATED`` pairs whose two cameras
+    have trusted intrinsics (given, EXIF or self-calibrated; ``trusted`` per image).
+
+    COLMAP calls a pair ``UNCALIBRATED`` when an essential matrix explains fewer than 95% of the
+    fundamental matrix's inliers, and then takes its pose from ``K_j^T F K_i``: an F fitted
+    without the calibration constraint, which on noisy matches can be far from any rotation
+    the calibrated model would give. With intrinsics to trust, the pose is estimated with them
+    (pycolmap LO-RANSAC on the tangent Sampson error over the pair's inliers, then refined);
+    returns the number of pairs re-estimated. The mapper is unaffected (it estimates its own).
+    """
+    pycolmap = require("pycolmap", extra="matching")
+    opts = pycolmap.RANSACOptions()
+    opts.max_error = float(max_error)
+    opts.random_seed = int(seed)
+    done = 0
+    for p in pairs:
+        if p.config != "UNCALIBRATED" or p.inlier_matches is None:
+            continue
+        if not (trusted[p.i] and trusted[p.j]):
+            continue
+        a = np.asarray(features[p.i].keypoints, np.float64)[p.inlier_matches[:, 0]]
+        b = np.asarray(features[p.j].keypoints, np.float64)[p.inlier_matches[:, 1]]
+        res = pycolmap.estimate_relative_pose(ws.camera(p.i), a, ws.camera(p.j), b, opts)
+        if res is None:
+            continue
+        pose = res["cam2_from_cam1"]
+        R = np.asarray(pose.rotation.matrix(), dtype=np.float64)
+        t = np.asarray(pose.translation, dtype=np.float64)
+        norm = np.linalg.norm(t)
+        if not (np.isfinite(R).all() and norm > 0):
+            continue
+        p.R_j_from_i, p.t_j_from_i = R, t / norm
+        done += 1
+    return done
