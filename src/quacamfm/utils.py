@@ -13,12 +13,21 @@ from typing import Any
 __all__ = ["atomic_path", "atomic_write_text", "atomic_write_json", "atomic_dir", "read_json"]
 
 
+def _new_file_mode() -> int:
+    """Permissions of a new file under the process umask (0644 under the usual 022)."""
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return 0o666 & ~mask
+
+
 @contextlib.contextmanager
 def atomic_path(path: str | os.PathLike, suffix: str = "") -> Iterator[Path]:
     """Yield a temporary path beside ``path``; rename it onto ``path`` only if the block succeeds.
 
     An exception (or an interrupt) inside the block leaves ``path`` untouched and removes the
-    temporary file, so no half-written file is ever visible under the final name.
+    temporary file, so no half-written file is ever visible under the final name. The file gets
+    the permissions of the file it replaces, else those of a new file under the umask (the
+    temporary file itself is created private, 0600, by :func:`tempfile.mkstemp`).
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -27,6 +36,9 @@ def atomic_path(path: str | os.PathLike, suffix: str = "") -> Iterator[Path]:
     tmp = Path(tmp)
     try:
         yield tmp
+        if tmp.is_file():
+            mode = path.stat().st_mode & 0o7777 if path.is_file() else _new_file_mode()
+            os.chmod(tmp, mode)
         os.replace(tmp, path)
     finally:
         if tmp.exists():
