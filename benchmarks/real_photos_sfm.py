@@ -9,7 +9,8 @@ seeds (the same draws for every method), scored with ``quacamfm.evaluation.score
         --out docs/real_photos_sfm [--methods flow,colmap,sfm-xfeat,...] [--sets apple,fox] \
         [--sizes 3,5,10,20] [--draws 5]
 
-Methods: ``flow`` (``consensus:quacamfm:<embedded checkpoint>``, K = 8), ``colmap`` (the
+Methods: ``flow`` (``consensus:quacamfm:<embedded checkpoint>``, K = 8), ``guided`` (the same
+with the epipolar guidance of ``quacamfm-guided``, its default matcher), ``colmap`` (the
 project's COLMAP predictor: SIFT, exhaustive matching, incremental mapping), ``sfm-<matcher>``
 (the geometry pipeline, no prior) and ``sfm-<matcher>+flow`` (with the flow's consensus as
 prior poses); matchers ``xfeat``, ``sift``, ``aliked``, ``disk``.
@@ -51,6 +52,7 @@ SETS = {"apple": DATA / "co3d_apple", "fox": DATA / "fox"}
 CHECKPOINT = "src/quacamfm/assets/quacamfm_cpu.pt"
 FLOW_SPEC = f"consensus:quacamfm:{CHECKPOINT}"
 FLOW_K = 8
+GUIDED_SPEC = f"consensus:quacamfm-guided:{CHECKPOINT}"
 KEYS = ["registered", "RRA@15", "RTA@15", "AUC@30", "cpu_s", "wall_s"]
 
 
@@ -148,7 +150,18 @@ def run_colmap(sub: dict[str, Any]) -> dict[str, Any]:
             "cpu_s": c.cpu, "wall_s": c.wall}
 
 
-METHODS = {"flow": run_flow, "colmap": run_colmap}
+def run_guided(sub: dict[str, Any]) -> dict[str, Any]:
+    """The guided flow (``quacamfm-guided``, default matcher), consensus of K = FLOW_K like
+    ``flow``; its matching is inside the measured seconds."""
+    pred = predictor(GUIDED_SPEC)
+    with Clock() as c:
+        out = pred.predict(sub, num_hypotheses=FLOW_K, generator=torch.Generator().manual_seed(0))
+    return {"R": out.R_cam_from_world[0].double().numpy(),
+            "t": out.t_cam_from_world[0].double().numpy(), "valid": out.valid[0].numpy(),
+            "cpu_s": c.cpu, "wall_s": c.wall}
+
+
+METHODS = {"flow": run_flow, "guided": run_guided, "colmap": run_colmap}
 
 
 def add_sfm_methods(names: list[str], cache_dir: str | None = None) -> None:
@@ -201,6 +214,26 @@ def summarise(results: dict[str, Any], sets: list[str], sizes: list[int], method
     return summary, "\n".join(lines)
 
 
+def readme_table(summary: dict[str, Any], sets: list[str], sizes: list[int],
+                 methods: list[str], photos: dict[str, int]) -> str:
+    """The README's form of the table: per set, N-major, methods in the order given."""
+    lines = []
+    for s in sets:
+        lines += [f"**{s}** ({photos[s]} photos)", "",
+                  "| N | method | draws | posed % | RRA@15 | RTA@15 | AUC@30 | CPU s | wall s |",
+                  "|---:|---|---:|---:|---:|---:|---:|---:|---:|"]
+        for n in sizes:
+            for m in methods:
+                r = summary.get(f"{s}/{n}/{m}")
+                if r is None:
+                    continue
+                lines.append(f"| {n} | {m} | {r['runs']} | {r['registered']:.0f} | "
+                             f"{r['RRA@15']:.1f} | {r['RTA@15']:.1f} | {r['AUC@30']:.1f} | "
+                             f"{r['cpu_s']:.1f} | {r['wall_s']:.1f} |")
+        lines.append("")
+    return "\n".join(lines)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--out", default="docs/real_photos_sfm")
@@ -215,6 +248,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--import", dest="imports", action="append", default=[],
                     help="a results JSON of an earlier run whose runs are reused (e.g. the "
                     "slow COLMAP rows computed separately)")
+    ap.add_argument("--report-only", action="store_true",
+                    help="run nothing: only the table of the runs in --out and --import files")
     args = ap.parse_args(argv)
     torch.set_num_threads(1)
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
@@ -226,7 +261,7 @@ def main(argv: list[str] | None = None) -> int:
     sizes = [int(x) for x in args.sizes.split(",")]
     out = Path(args.out)
     res_path = out.with_suffix(".json")
-    results = json.loads(res_path.read_text())["runs"] if res_path.exists() else {}
+    results = json.loads(res_path.read_text()).get("runs", {}) if res_path.exists() else {}
     for extra in args.imports:
         for k, v in json.loads(Path(extra).read_text())["runs"].items():
             results.setdefault(k, v)
@@ -248,6 +283,8 @@ def main(argv: list[str] | None = None) -> int:
                     if first != d and f"{s}/{n}/{first}/{m}" in results:
                         results[key] = dict(results[f"{s}/{n}/{first}/{m}"], same_as=first)
                         continue
+                    if args.report_only:
+                        continue
                     r = METHODS[m](sub)
                     row = score(sub, r["R"], r["t"], r["valid"])
                     row |= {"cpu_s": r["cpu_s"], "wall_s": r["wall_s"],
@@ -261,9 +298,20 @@ def main(argv: list[str] | None = None) -> int:
                                                  "runs": results})
     all_methods = methods + sorted({k.split("/")[-1] for k in results} - set(methods))
     summary, table = summarise(results, sets, sizes, all_methods)
-    atomic_write_json(res_path, {"command": " ".join(sys.argv), "runs": results,
-                                 "summary": summary})
+    if args.report_only:  # the runs stay in their own files; this one holds the summary
+        atomic_write_json(res_path, {"command": " ".join(sys.argv), "sources": args.imports,
+                                     "summary": summary})
+    else:
+        atomic_write_json(res_path, {"command": " ".join(sys.argv), "runs": results,
+                                     "summary": summary})
     atomic_write_text(out.with_suffix(".table.md"), table + "\n")
+    if args.report_only:
+        photos = {s: load_set(s, image_size)["n"] for s in sets}
+        atomic_write_text(out.with_suffix(".md"),
+                          "# Real photos: the flow, the guided flow, COLMAP and quacamfm-sfm on "
+                          "random subsets (see README, \"Real photos\")\n\n"
+                          f"Command: `{' '.join(sys.argv)}`\n\n"
+                          + readme_table(summary, sets, sizes, methods, photos))
     print(table)
     return 0
 
