@@ -44,11 +44,19 @@ class ModelConfig:
         "feature map taken from the backbone: None = its final map; efficientnet_lite0 also "
         "takes 'block0'..'block6' (output of timm's blocks[i]; mid-level maps keep more geometry)",
     )
+    backbone_trainable_blocks: int = _f(
+        0,
+        "with backbone_frozen: train the last k blocks of the backbone up to backbone_layer "
+        "(efficientnet_lite0: blocks[i] and below, the stem never; tiny_cnn: its conv layers); "
+        "the blocks below stay frozen, without autograd; BatchNorm keeps its running statistics "
+        "(eval mode); no feature cache (their features change); 0 = all frozen",
+    )
     feature_grid: int = _f(2, "g x g pooled grid of the backbone map per image (1 = global)")
     feature_standardize: bool = _f(
         False,
         "standardise every feature dimension with its mean / std over the training frames "
-        "(stored in the model; needs a frozen backbone with cached features)",
+        "(stored in the model; needs a frozen backbone: the statistics of its feature cache, "
+        "also with backbone_trainable_blocks, where they are those of the initial backbone)",
     )
     feature_scales: tuple = _f(
         (1.0, 0.5, 1.0 / 3.0), "input scales whose pooled features are averaged"
@@ -99,6 +107,17 @@ class ModelConfig:
         self.feature_scales = tuple(float(s) for s in self.feature_scales)
         if not self.feature_scales or any(s <= 0 for s in self.feature_scales):
             raise ValueError(f"feature_scales must be positive, got {self.feature_scales}")
+        k = self.backbone_trainable_blocks
+        if isinstance(k, bool) or not isinstance(k, int) or k < 0:
+            raise ValueError(
+                f"ModelConfig.backbone_trainable_blocks must be an integer >= 0, got {k!r}"
+            )
+        if k and not self.backbone_frozen:
+            raise ValueError(
+                f"ModelConfig.backbone_trainable_blocks={k} unfreezes the top of a frozen "
+                "backbone; with backbone_frozen=False the whole backbone trains already (set "
+                "backbone_trainable_blocks=0, or backbone_frozen=True)"
+            )
         for name in ("feature_grid", "image_size", "d_model", "num_layers", "num_heads",
                      "ffn_dim", "time_repeats"):
             val = getattr(self, name)
@@ -172,7 +191,10 @@ class ModelConfig:
 
     def backbone_kwargs(self) -> dict:
         """Keyword arguments of :func:`quacamfm.models.backbones.build_backbone` besides name,
-        weights and frozen: the one place where a config becomes backbone options."""
+        weights and frozen: the one place where a config becomes backbone options. They fix the
+        features of the initial (frozen) backbone, i.e. those of its feature cache;
+        ``backbone_trainable_blocks`` is passed on by the model itself
+        (:class:`quacamfm.models.base.PoseModel`)."""
         kw = {"grid": self.feature_grid, "scales": self.feature_scales,
               "input_size": self.image_size}
         if self.backbone_layer is not None:

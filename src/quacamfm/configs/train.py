@@ -101,6 +101,12 @@ class OptimConfig:
     min_lr_ratio: float = _f(0.0, "final learning rate as a fraction of lr")
     grad_clip: float | None = _f(1.0, "clip the global gradient norm to this (None = off)")
     ema_decay: float | None = _f(None, "EMA decay of the weights (None = no EMA)")
+    backbone_lr_scale: float = _f(
+        0.1, "learning rate of the trainable backbone parameters as a fraction of lr (same "
+        "warm-up and decay): pretrained ImageNet weights fine-tuned next to a randomly "
+        "initialised head, where a tenth of the head's rate is a common choice (DETR: 1e-5 "
+        "against 1e-4), so the early, large gradients of the "
+        "untrained head do not wash out the pretrained features")
     amp: str = _f("none", "mixed precision of the network: 'auto' (bf16 where the device has "
                   "native bf16: CUDA that supports it, a CPU with AVX512-BF16 or AMX; else "
                   "float32), 'none', 'bf16' (CUDA or CPU) or 'fp16' (CUDA only)")
@@ -122,6 +128,11 @@ class OptimConfig:
         if self.ema_decay is not None and not 0.0 < self.ema_decay < 1.0:
             raise ValueError(f"OptimConfig.ema_decay must be in (0, 1) or None, got "
                              f"{self.ema_decay}")
+        if not (isinstance(self.backbone_lr_scale, (int, float))
+                and not isinstance(self.backbone_lr_scale, bool)
+                and 0.0 < self.backbone_lr_scale < float("inf")):
+            raise ValueError(f"OptimConfig.backbone_lr_scale must be a finite number > 0, got "
+                             f"{self.backbone_lr_scale!r}")
         if self.amp not in AMP_MODES:
             raise ValueError(f"OptimConfig.amp must be one of {AMP_MODES}, got {self.amp!r}")
 
@@ -140,7 +151,9 @@ class TrainConfig:
     cache_features: bool = _f(False, "frozen backbone only: cache its features once, train "
                                      "the transformer on them")
     feature_cache_dir: str | None = _f(None, "feature cache directory (None = <out_dir>/"
-                                             "feature_cache)")
+                                             "feature_cache); with model.backbone_trainable_"
+                                             "blocks and model.feature_standardize the source of "
+                                             "the standardisation statistics (built if missing)")
     device: str = _f("auto", "'auto' (CUDA if available), 'cpu', 'cuda' or 'cuda:<i>'")
     tensorboard: bool = _f(True, "also log to TensorBoard when torch.utils.tensorboard imports")
     progress: bool = _f(True, "show a tqdm progress bar (rank 0)")
@@ -156,12 +169,18 @@ class TrainConfig:
         _check_int(self, "seed", 0)
         _check_int(self, "log_every", 1)
         _check_int(self, "ckpt_every", 1)
+        k = self.model.backbone_trainable_blocks
         if self.cache_features and not self.model.backbone_frozen:
             raise ValueError("TrainConfig.cache_features needs model.backbone_frozen=True "
                              "(a fine-tuned backbone changes its features)")
-        if self.model.feature_standardize and not self.cache_features:
-            raise ValueError("model.feature_standardize needs cache_features=True (the statistics "
-                             "are those of the cached training features)")
+        if self.cache_features and k:
+            raise ValueError(f"TrainConfig.cache_features=True cannot be combined with "
+                             f"model.backbone_trainable_blocks={k}: the trained blocks change "
+                             "the features at every step (set cache_features=false)")
+        if self.model.feature_standardize and not (self.cache_features or k):
+            raise ValueError("model.feature_standardize needs cache_features=True, or a frozen "
+                             "backbone with model.backbone_trainable_blocks > 0 (the statistics "
+                             "are those of the cached features of the frozen backbone)")
         if self.device != "auto" and not (
             self.device == "cpu" or self.device == "cuda" or self.device.startswith("cuda:")
         ):

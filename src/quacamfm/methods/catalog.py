@@ -139,22 +139,27 @@ def load_checkpoint(
     the EMA weights are loaded when
     present (and ``use_ema``), else the raw ones, strictly. The model is returned in eval mode.
     With ``build_backbone=False`` the backbone is skipped (cached features) and its weights are
-    ignored.
+    ignored (refused for a run with trainable backbone blocks, whose features are its own).
     """
     given = path
     path = resolve_checkpoint_path(path)
     ckpt = read_checkpoint(path, map_location)
     cfg = checkpoint_config(given, path, ckpt)
     check_model_config(ckpt, cfg, path)
+    if not build_backbone and cfg.model.backbone_trainable_blocks:
+        raise ValueError(f"checkpoint {path} fine-tuned the top "
+                         f"{cfg.model.backbone_trainable_blocks} backbone block(s): its features "
+                         "need that backbone, not cached ones (build_backbone=True)")
     model = build_model(cfg.model, build_backbone=build_backbone)
     sd, what = weights_to_load(ckpt, use_ema)
     own = model.state_dict()
     if not build_backbone:
         sd = {k: v for k, v in sd.items() if k in own}
-    elif cfg.model.backbone_frozen:
+    elif cfg.model.backbone_frozen and not cfg.model.backbone_trainable_blocks:
         # a run trained on cached features of a frozen backbone stores no backbone weights: the
         # backbone was rebuilt above from its own config (embedded file or weights path), which
-        # is what made the cache; every other tensor is still loaded strictly
+        # is what made the cache; every other tensor is still loaded strictly (a run with
+        # trainable backbone blocks stores its whole backbone, which is loaded strictly too)
         missing = {k: own[k] for k in own if k.startswith("backbone.") and k not in sd}
         sd = {**missing, **sd}
     load_state_strict(model, sd, path, what)

@@ -129,7 +129,8 @@ class PoseModel(nn.Module):
     def _make_backbone(self, weights: str | None) -> nn.Module:
         cfg = self.cfg
         return build_backbone(
-            cfg.backbone, weights=weights, frozen=cfg.backbone_frozen, **cfg.backbone_kwargs()
+            cfg.backbone, weights=weights, frozen=cfg.backbone_frozen,
+            trainable_blocks=cfg.backbone_trainable_blocks, **cfg.backbone_kwargs()
         )
 
     def encode(self, images: torch.Tensor) -> torch.Tensor:

@@ -41,8 +41,10 @@ def _paper() -> TrainConfig:
         ),
         data=DataConfig(kind="co3d", n_range=(3, 30), images_per_batch=64, num_workers=8,
                         crop="bbox", augment=True, min_frames=50),
+        # backbone_lr_scale=1: the whole backbone trains at the head's rate, as this preset did
+        # before the scale existed
         optim=OptimConfig(lr=1e-4, weight_decay=0.05, warmup_steps=2000, total_steps=200_000,
-                          grad_clip=1.0, ema_decay=0.9999, amp="bf16"),
+                          grad_clip=1.0, ema_decay=0.9999, amp="bf16", backbone_lr_scale=1.0),
         log_every=50, ckpt_every=5000, cache_features=False,
     )
 

@@ -9,6 +9,12 @@
 * with ``cache_features`` (frozen backbone only) the backbone's features are computed once
   (rank 0, :func:`~quacamfm.models.feature_cache.build_feature_cache` over the deterministic
   crop) and the transformer trains on :class:`~quacamfm.models.feature_cache.CachedFeatureDataset`;
+* with ``model.backbone_trainable_blocks = k > 0`` (a frozen backbone whose top k blocks train,
+  no cache) every step runs the backbone on the images, the frozen blocks without autograd; the
+  backbone's parameters train at ``optim.backbone_lr_scale`` times the rate; with
+  ``model.feature_standardize`` the statistics are those of the feature cache of the initial
+  frozen backbone at ``feature_cache_dir`` (opened, or built once if missing): the features
+  are standardised exactly as on that cache at step 0, and then with the same fixed statistics;
 * the model from the method catalog (:func:`quacamfm.methods.build_model`), wrapped in
   ``DistributedDataParallel`` when
   ``WORLD_SIZE > 1``; AdamW (no weight decay on biases and norms), linear warm-up + cosine,
@@ -217,18 +223,31 @@ _FUSED_DTYPES = (torch.float32, torch.float64, torch.float16, torch.bfloat16)
 
 def build_optimizer(model: nn.Module, cfg: TrainConfig) -> torch.optim.AdamW:
     """AdamW over trainable parameters; no weight decay on 0/1-d tensors (biases, norms); the
-    fused implementation where every parameter allows it (CPU or CUDA, floating point)."""
-    decay, no_decay = [], []
-    for _, p in model.named_parameters():
+    trainable backbone parameters (``backbone.*``: a fine-tuned backbone or its trainable top
+    blocks) in groups of their own at ``lr * optim.backbone_lr_scale`` (each group records its
+    ``lr_scale``); the fused implementation where every parameter allows it (CPU or CUDA,
+    floating point). Without trainable backbone parameters the groups are the two of the head
+    alone, as before the scale existed."""
+    head: tuple[list, list] = ([], [])
+    backbone: tuple[list, list] = ([], [])
+    for name, p in model.named_parameters():
         if not p.requires_grad:
             continue
-        (decay if p.ndim >= 2 else no_decay).append(p)
-    if not decay and not no_decay:
+        part = backbone if name.startswith("backbone.") else head
+        part[0 if p.ndim >= 2 else 1].append(p)
+    params = [*head[0], *head[1], *backbone[0], *backbone[1]]
+    if not params:
         raise ValueError("the model has no trainable parameters")
     o = cfg.optim
-    groups = [{"params": decay, "weight_decay": o.weight_decay},
-              {"params": no_decay, "weight_decay": 0.0}]
-    params = decay + no_decay
+    groups = [{"params": head[0], "weight_decay": o.weight_decay},
+              {"params": head[1], "weight_decay": 0.0}]
+    if backbone[0] or backbone[1]:
+        s = float(o.backbone_lr_scale)
+        for g in groups:
+            g["lr_scale"] = 1.0
+        groups += [{"params": backbone[0], "weight_decay": o.weight_decay, "lr": o.lr * s,
+                    "lr_scale": s},
+                   {"params": backbone[1], "weight_decay": 0.0, "lr": o.lr * s, "lr_scale": s}]
     # the fused kernel: one pass over all tensors instead of ~10 small ops per tensor (on this
     # 2-core CPU the cpu preset's optimiser step takes 3.6 ms instead of ~12 ms)
     fused = all(p.device.type in ("cpu", "cuda") and p.dtype in _FUSED_DTYPES for p in params)
@@ -371,14 +390,23 @@ class Trainer:
 
     # ------------------------------------------------------------------ setup helpers
     def _set_feature_statistics(self, model: nn.Module) -> None:
+        """The standardisation statistics: those of the training dataset's feature cache or,
+        with trainable backbone blocks (images, no cached dataset), those of the feature cache
+        of the initial frozen backbone at ``feature_cache_dir`` (opened, or built once if
+        missing), so the features are standardised exactly as a frozen-backbone run on that
+        cache does at step 0; the blocks then learn on features standardised with them."""
         cache = getattr(self.dataset, "cache", None)
+        if cache is None and self.cfg.model.backbone_trainable_blocks:
+            cache = self._frozen_cache(self.dataset)[0]
         if cache is None or not hasattr(cache, "statistics"):
             raise ValueError("model.feature_standardize needs a dataset with a feature cache "
                              "(CachedFeatureDataset)")
         mean, std = cache.statistics()
         set_feature_statistics(model, mean, std)
 
-    def _cached(self, base: Any) -> tuple[Any, int]:
+    def _frozen_cache(self, base: Any) -> tuple[FeatureCache, nn.Module]:
+        """The feature cache of the frozen backbone of ``cfg.model`` over ``base`` (built on
+        rank 0 if missing) and that backbone."""
         m = self.cfg.model
         path = Path(self.cfg.feature_cache_dir or self.out_dir / "feature_cache")
         backbone = build_backbone(m.backbone, weights=m.backbone_weights, frozen=True,
@@ -389,6 +417,10 @@ class Trainer:
         barrier()
         if not self.dist.is_main:
             cache = FeatureCache.open(path, backbone=backbone)
+        return cache, backbone
+
+    def _cached(self, base: Any) -> tuple[Any, int]:
+        cache, backbone = self._frozen_cache(base)
         return CachedFeatureDataset(base, cache), int(backbone.feat_dim)
 
     def _state(self) -> dict[str, Any]:
@@ -419,10 +451,11 @@ class Trainer:
             fresh = build_scheduler(torch.optim.SGD([torch.zeros(1)], lr=o.lr), o.warmup_steps,
                                     o.total_steps, o.min_lr_ratio).lr_lambdas[0]
             self.scheduler.lr_lambdas = [fresh for _ in self.optimizer.param_groups]
-            self.scheduler.base_lrs = [o.lr for _ in self.optimizer.param_groups]
-            for g in self.optimizer.param_groups:
-                g["initial_lr"] = o.lr
-                g["lr"] = o.lr * fresh(self.scheduler.last_epoch)
+            peaks = [o.lr * g.get("lr_scale", 1.0) for g in self.optimizer.param_groups]
+            self.scheduler.base_lrs = peaks
+            for g, peak in zip(self.optimizer.param_groups, peaks, strict=True):
+                g["initial_lr"] = peak
+                g["lr"] = peak * fresh(self.scheduler.last_epoch)
             if self.scaler is not None and ckpt.get("scaler"):
                 self.scaler.load_state_dict(ckpt["scaler"])
         except (ValueError, KeyError, RuntimeError) as e:

@@ -66,6 +66,7 @@ def build_backbone(
     weights: str | os.PathLike | None = None,
     frozen: bool = True,
     grid: int = 1,
+    trainable_blocks: int = 0,
     **options: Any,
 ) -> Backbone:
     """Build a registered backbone.
@@ -76,6 +77,9 @@ def build_backbone(
         frozen: eval mode + ``requires_grad=False`` (kept in eval by ``.train()``); ``False``
             fine-tunes.
         grid: 1 for the global descriptor, ``g`` for a ``g x g`` pooled grid (``D = g*g*C``).
+        trainable_blocks: with ``frozen=True``, the last ``k`` stages of the trunk up to the
+            chosen map train (:meth:`Backbone.set_trainable_blocks`; ``efficientnet_lite0``
+            and ``tiny_cnn``); 0 = all frozen.
         options: ``scales=(1.0, 0.5, 1/3)``, ``input_size``, ``seed`` (random init), and for
             ``efficientnet_lite0`` also ``arch``, ``bn_eps``, ``norm``, ``keep_classifier``,
             ``layer`` (``None``/``"head"`` or ``"block0"``..``"block6"``).
@@ -87,8 +91,9 @@ def build_backbone(
     if isinstance(weights, os.PathLike):
         weights = os.fspath(weights)
     try:
-        return BACKBONES[name](weights, frozen, grid, **options)
+        backbone = BACKBONES[name](weights, frozen, grid, **options)
     except TypeError as exc:
         if "unexpected keyword" in str(exc):
             raise ValueError(f"backbone '{name}': {exc}") from exc
         raise
+    return backbone.set_trainable_blocks(trainable_blocks)

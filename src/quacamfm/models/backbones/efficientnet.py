@@ -84,6 +84,11 @@ def map_efficientnet_lite0_state_dict(
 
 
 class _TimmCnnTrunk(nn.Module):
+    """timm EfficientNet up to its final (head) map. Stages: the stem, ``blocks[0..6]`` and the
+    head convolution; the stem never trains (``fixed_stages``)."""
+
+    fixed_stages = 1
+
     def __init__(self, model: nn.Module) -> None:
         super().__init__()
         self.model = model
@@ -91,10 +96,17 @@ class _TimmCnnTrunk(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.model.forward_features(x)
 
+    def stages(self) -> list[nn.Module]:
+        m = self.model
+        return [nn.Sequential(m.conv_stem, m.bn1), *m.blocks, nn.Sequential(m.conv_head, m.bn2)]
+
 
 class _TimmEfficientNetBlockTrunk(nn.Module):
     """timm EfficientNet up to the output of ``blocks[last]`` (stem, then blocks 0..last); the
-    deeper blocks and the head are kept as parameters (strict loading) but not run."""
+    deeper blocks and the head are kept as parameters (strict loading) but not run. Stages: the
+    stem, then ``blocks[0..last]``; the stem never trains (``fixed_stages``)."""
+
+    fixed_stages = 1
 
     def __init__(self, model: nn.Module, last: int) -> None:
         super().__init__()
@@ -107,6 +119,10 @@ class _TimmEfficientNetBlockTrunk(nn.Module):
         for block in m.blocks[: self.last + 1]:
             x = block(x)
         return x
+
+    def stages(self) -> list[nn.Module]:
+        m = self.model
+        return [nn.Sequential(m.conv_stem, m.bn1), *m.blocks[: self.last + 1]]
 
 
 def _trunk_for_layer(model: nn.Module, layer: str | None) -> tuple[nn.Module, int, str | None]:

@@ -34,6 +34,11 @@ class TinyCNN(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.net(x)
 
+    def stages(self) -> list[nn.Module]:
+        """The four conv + activation pairs in forward order (any of them may train)."""
+        layers = list(self.net)
+        return [nn.Sequential(*layers[i : i + 2]) for i in range(0, len(layers), 2)]
+
 
 def _strip_module_prefix(sd: dict[str, torch.Tensor], path: str) -> Mapping[str, torch.Tensor]:
     return {re.sub(r"^(module\.)?", "", k): v for k, v in sd.items()}

@@ -12,6 +12,18 @@ pooled vectors over the scales:
   image, i.e. most of the viewpoint; the coarse grid keeps some of it.
 
 A family whose trunk gives a global token (the ViT) overrides :meth:`Backbone._feature_map`.
+
+Partial fine-tuning (:meth:`Backbone.set_trainable_blocks`): a frozen backbone whose trunk lists
+its stages in forward order (``trunk.stages()``, their composition equal to ``trunk(x)``; the
+first ``trunk.fixed_stages`` of them, e.g. the stem, never train) can unfreeze its last ``k``
+stages. The stages below run without autograd (``torch.no_grad``: no graph is kept for them);
+the whole backbone stays in eval mode, so every BatchNorm keeps its ImageNet running statistics
+(a batch of 64 crops from a few sequences would give noisy batch statistics, and the features at
+step 0 are exactly those of the frozen backbone); only the weights of the top ``k`` stages
+(convolutions, BatchNorm scales and shifts) receive gradients. Such a trunk runs in the
+channels-last memory format (its convolutions about 1.7x faster on one CPU thread here than in
+the default format, forward and backward; the features agree to ~1e-6 of their scale), a frozen
+backbone (``k = 0``) in the default one as before.
 """
 
 from __future__ import annotations
@@ -88,10 +100,46 @@ class Backbone(nn.Module):
         self.register_buffer("mean", torch.tensor(mean).view(1, 3, 1, 1), persistent=False)
         self.register_buffer("std", torch.tensor(std).view(1, 3, 1, 1), persistent=False)
         self.frozen = bool(frozen)
+        self.trainable_blocks = 0
+        self._top: tuple[nn.Module, ...] = ()
+        self._below: tuple[nn.Module, ...] = ()
         if self.frozen:
             for p in self.trunk.parameters():
                 p.requires_grad_(False)
         self.train(False)
+
+    def set_trainable_blocks(self, k: int) -> Backbone:
+        """Unfreeze the last ``k`` stages of a frozen trunk (see the module docstring); ``k = 0``
+        leaves the backbone as it is. ``ValueError`` naming the value when the backbone is not
+        frozen, its trunk lists no stages, or ``k`` exceeds the stages that may train."""
+        if isinstance(k, bool) or not isinstance(k, int) or k < 0:
+            raise ValueError(f"trainable_blocks must be an integer >= 0, got {k!r}")
+        if k == 0:
+            return self
+        if not self.frozen:
+            raise ValueError(f"backbone '{self.name}': trainable_blocks={k} needs a frozen "
+                             "backbone (frozen=False already trains all of it)")
+        if self.trainable_blocks:
+            raise ValueError(f"backbone '{self.name}': trainable blocks already set "
+                             f"({self.trainable_blocks})")
+        stages_of = getattr(self.trunk, "stages", None)
+        if stages_of is None:
+            raise ValueError(f"backbone '{self.name}' does not support trainable_blocks (its "
+                             "trunk lists no stages); use trainable_blocks=0")
+        stages = tuple(stages_of())
+        n_max = len(stages) - int(getattr(self.trunk, "fixed_stages", 0))
+        if k > n_max:
+            where = self.extra_config.get("layer", "final map")
+            raise ValueError(f"backbone '{self.name}' ({where}): trainable_blocks={k} exceeds "
+                             f"the {n_max} stages that can train")
+        self._below, self._top = stages[:-k], stages[-k:]
+        self.trunk.to(memory_format=torch.channels_last)
+        for stage in self._top:
+            for p in stage.parameters():
+                p.requires_grad_(True)
+        self.trainable_blocks = k
+        self.extra_config["trainable_blocks"] = k  # its features are not the frozen ones
+        return self
 
     # -- frozen handling
     def train(self, mode: bool = True) -> Backbone:
@@ -115,6 +163,14 @@ class Backbone(nn.Module):
     # -- features
     def _feature_map(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
         """Normalised images -> (final map (B, C, h, w), global token (B, C) or None)."""
+        if self.trainable_blocks:
+            x = x.contiguous(memory_format=torch.channels_last)
+            with torch.no_grad():  # the frozen stages: no autograd graph
+                for stage in self._below:
+                    x = stage(x)
+            for stage in self._top:
+                x = stage(x)
+            return x, None
         return self.trunk(x), None
 
     def _scaled_size(self, s: int, scale: float) -> int:
@@ -139,7 +195,8 @@ class Backbone(nn.Module):
                 f"backbone '{self.name}' expects images in [0, 1], got values in "
                 f"[{images.amin().item():.3g}, {images.amax().item():.3g}]"
             )
-        ctx = torch.no_grad() if self.frozen else contextlib.nullcontext()
+        ctx = torch.no_grad() if self.frozen and not self.trainable_blocks \
+            else contextlib.nullcontext()
         with ctx:
             x = (images - self.mean.to(images)) / self.std.to(images)
             h, w = x.shape[-2:]
