@@ -29,14 +29,18 @@ OMP_NUM_THREADS=1 quacamfm train --preset cpu_v2 --out runs/abl_posereg $ARM $P 
 OMP_NUM_THREADS=1 quacamfm train --preset cpu_v2 --out runs/abl_diffusion $ARM $P --method diffusion
 # partial fine-tuning of the backbone: abl_context with blocks[4] (the top block up to the block4
 # map) trainable at 0.1 x lr, no feature cache (the cache gives the standardisation statistics of
-# the initial backbone). Its step cost against the cached arm first (medians of 20 steps, one
-# thread: k = 0 0.28 s, k = 1 3.07 s, k = 2 5.0 s on the 2-core machine shared with another job),
-# so 2000 steps (about 100 min) did not fit this session: 1700 steps, cosine over 1700
+# the initial backbone). Its step cost against the cached arm first (medians, one thread, on the
+# 2-core machine shared with another job, docs/generalisation/finetune.md: k = 1 9.2x to 9.5x
+# the cached step channels-last, as now, 15.3x in the default format; k = 2 10.2x); at the load
+# then 2000 steps projected to about 100 min, beyond the session: 1700 steps (cosine over 1700;
+# trained in 73.6 min), plus the cached arm at the same 1700 steps as its control
 OMP_NUM_THREADS=1 PYTHONPATH=src python benchmarks/finetune_step_cost.py --data data/synth_proc \
   --cache data/feature_cache_proc --ks 0,1,2
 OMP_NUM_THREADS=1 quacamfm train --preset cpu_v2 --out runs/abl_finetune --steps 1700 \
   --set data.images_per_batch=64 $P --set cache_features=false \
   --set model.backbone_trainable_blocks=1
+OMP_NUM_THREADS=1 quacamfm train --preset cpu_v2 --out runs/abl_context1700 --steps 1700 \
+  --set data.images_per_batch=64 $P
 
 # 4. the table: in-distribution (25 test sequences per capture type), held-out style (100),
 #    RE10K-format walk-throughs (60), the version 1.0 renderer (52), real apple and fox photos
@@ -57,6 +61,7 @@ ev Lerp quacamfm-lerp:runs/abl_lerp
 ev PoseReg posereg:runs/abl_posereg
 ev Diffusion diffusion:runs/abl_diffusion
 OMP_NUM_THREADS=1 ev Finetune quacamfm:runs/abl_finetune
+OMP_NUM_THREADS=1 ev Context1700 quacamfm:runs/abl_context1700
 PYTHONPATH=src python benchmarks/generalisation.py report out/gen_abl/* --out docs/generalisation
 
 # 5. steps and solver of the new model (held-out style, and 25 in-distribution sequences per type)
