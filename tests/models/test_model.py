@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import torch
 from scipy.spatial.transform import Rotation
+from toy_scene import fit_losses
 
 from quacamfm.configs.model import ModelConfig, field_help
 from quacamfm.flow import SPHERE
@@ -334,17 +335,9 @@ def test_model_learns_toy_scenes(path, max_median_deg):
     feats = torch.randn(S, N, 16, generator=g)
     R, t = canonical_targets(S, N, seed=21)
     batch = {"features": feats, "R_cam_from_world": R, "t_cam_from_world": t}
-    opt = torch.optim.Adam(m.parameters(), lr=5e-3)
-    sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=5e-3, total_steps=steps,
-                                                pct_start=0.15)
-    losses = []
-    for _ in range(steps):
-        loss, _ = m.compute_loss(batch, g)
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
-        sched.step()
-        losses.append(loss.item())
+    losses = fit_losses(m, batch, g, steps, lr=5e-3, scheduler=lambda opt: (
+        torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=5e-3, total_steps=steps,
+                                            pct_start=0.15)))
     first, last = np.mean(losses[:10]), np.mean(losses[-10:])
     assert last < 0.4 * first, (first, last)
     m.eval()

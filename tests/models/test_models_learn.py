@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import pytest
 import torch
+from toy_scene import fit_losses
 
 from quacamfm.configs.model import ModelConfig
 from quacamfm.geometry.canonical import to_reference_frame
@@ -71,14 +72,7 @@ def test_method_learns_a_toy_scene(method, iters, steps):
     batch = {"features": feats, "R_cam_from_world": R, "t_cam_from_world": t}
     g = torch.Generator().manual_seed(1)
     err_before = _pose_error(model, feats, R, steps)
-    opt = torch.optim.Adam(model.parameters(), lr=3e-3)
-    losses = []
-    for _ in range(iters):
-        loss, _parts = model.compute_loss(batch, g)
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
-        losses.append(float(loss.detach()))
+    losses = fit_losses(model, batch, g, iters, lr=3e-3)
     first, last = sum(losses[:20]) / 20, sum(losses[-20:]) / 20
     err_after = _pose_error(model, feats, R, steps)
     assert last < 0.6 * first, (method, first, last)
