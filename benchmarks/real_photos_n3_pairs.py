@@ -45,6 +45,7 @@ def main(argv: list[str] | None = None) -> int:
     lines = [f"# The pairs of the N = 3 draws (`{' '.join(sys.argv)}`)", "", head,
              "|---|---:|---|---:|" + "---|" * len(matchers)]
     summary = {}
+    built = {mname: build_matcher(mname) for mname in matchers}  # networks load weights once
     for name in ("apple", "fox"):
         s = load_set(name, 224)
         for d in range(a.draws):
@@ -52,7 +53,7 @@ def main(argv: list[str] | None = None) -> int:
             R = sub["R_cam_from_world"].double().numpy()
             cells = {p: [] for p in PAIRS}
             for mname in matchers:
-                m = build_matcher(mname)
+                m = built[mname]
                 feats = m.extract_all(sub["paths"])
                 matches = m.match_pairs(feats, PAIRS)
                 res = reconstruct(sub["paths"], features=feats, matches=matches)

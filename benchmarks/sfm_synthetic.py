@@ -79,6 +79,7 @@ def draw(seq: dict[str, Any], n: int, d: int) -> list[int]:
 
 
 _FEATS: dict[tuple[str, str], Any] = {}
+_MATCHERS: dict[str, Any] = {}
 
 
 def run(variant: str, seq: dict[str, Any], idx: list[int]) -> dict[str, Any]:
@@ -87,7 +88,9 @@ def run(variant: str, seq: dict[str, Any], idx: list[int]) -> dict[str, Any]:
     if bad:
         raise ValueError(f"unknown variant flags {sorted(bad)} in {variant!r}")
     opts = SfmOptions(calibrate_by_cycles="cycles" in flags, refit_uncalibrated="refit" in flags)
-    m = build_matcher(matcher)
+    if matcher not in _MATCHERS:  # built once: networks load their weights
+        _MATCHERS[matcher] = build_matcher(matcher)
+    m = _MATCHERS[matcher]
     paths = [seq["paths"][k] for k in idx]
     t0 = time.process_time()
     feats = []

@@ -30,6 +30,7 @@ depend on the focal length closes at every ``phi`` and keeps the guess.
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -166,14 +167,10 @@ def estimate_focal_ratio_cycles(pair_points: Sequence[tuple[int, int, np.ndarray
     use = [p for p in sorted(pair_points, key=lambda p: -len(p[2]))[:max_pairs]
            if len(p[2]) >= 8]
     by_pair = {(min(i, j), max(i, j)): (i, j, a, b) for i, j, a, b in use}
-    triplets = []
     views = sorted({v for key in by_pair for v in key})
-    for x, i in enumerate(views):
-        for y, j in enumerate(views[x + 1:], x + 1):
-            for k in views[y + 1:]:
-                if (i, j) in by_pair and (j, k) in by_pair and (i, k) in by_pair:
-                    size = sum(len(by_pair[q][2]) for q in ((i, j), (j, k), (i, k)))
-                    triplets.append((size, i, j, k))
+    triplets = [(sum(len(by_pair[q][2]) for q in ((i, j), (j, k), (i, k))), i, j, k)
+                for i, j, k in itertools.combinations(views, 3)
+                if (i, j) in by_pair and (j, k) in by_pair and (i, k) in by_pair]
     triplets = [tr[1:] for tr in sorted(triplets, reverse=True)[:max_triplets]]
     if not triplets:
         return FocalEstimate(None, None, [], 0, len(use), None, None, 0)

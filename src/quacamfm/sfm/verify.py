@@ -79,11 +79,7 @@ def verify_pairs(ws: Workspace, min_inliers: int = 15, ransac_max_error: float =
         R = t = None
         pose: Any = g.cam2_from_cam1
         if pose is not None and _config_name(g) in POSE_CONFIGS:
-            R = np.asarray(pose.rotation.matrix(), dtype=np.float64)
-            t = np.asarray(pose.translation, dtype=np.float64)
-            norm = np.linalg.norm(t)
-            t = t / norm if norm > 0 else None
-            R = R if t is not None else None
+            R, t = _unit_pose(pose)
         F = None if g.F is None else np.asarray(g.F, dtype=np.float64)
         inl = np.asarray(g.inlier_matches, dtype=np.int64).reshape(-1, 2)
         if i > j:  # store as i < j
@@ -94,6 +90,17 @@ def verify_pairs(ws: Workspace, min_inliers: int = 15, ransac_max_error: float =
                 R, t = R.T, -R.T @ t
         out.append(PairGeometry(i, j, _config_name(g), n_in, F, R, t, float(g.tri_angle), inl))
     return sorted(out, key=lambda p: (p.i, p.j))
+
+
+def _unit_pose(pose: Any) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """``(R, t / |t|)`` of a pycolmap ``Rigid3d``; ``(None, None)`` without a finite rotation
+    and a baseline."""
+    R = np.asarray(pose.rotation.matrix(), dtype=np.float64)
+    t = np.asarray(pose.translation, dtype=np.float64)
+    norm = np.linalg.norm(t)
+    if not (np.isfinite(R).all() and np.isfinite(norm) and norm > 0):
+        return None, None
+    return R, t / norm
 
 
 def _config_name(g: Any) -> str:
@@ -111,8 +118,9 @@ def refit_uncalibrated(ws: Workspace, pairs: list[PairGeometry], features: Any,
     fundamental matrix's inliers, and then takes its pose from ``K_j^T F K_i``: an F fitted
     without the calibration constraint, which on noisy matches can be far from any rotation
     the calibrated model would give. With intrinsics to trust, the pose is estimated with them
-    (pycolmap LO-RANSAC on the tangent Sampson error over the pair's inliers, then refined);
-    returns the number of pairs re-estimated. The mapper is unaffected (it estimates its own).
+    (pycolmap LO-RANSAC on the tangent Sampson error over the pair's inliers, no final
+    refinement); returns the number of pairs re-estimated. The mapper is unaffected (it
+    estimates its own).
     """
     pycolmap = require("pycolmap", extra="matching")
     opts = pycolmap.RANSACOptions()
@@ -129,12 +137,9 @@ def refit_uncalibrated(ws: Workspace, pairs: list[PairGeometry], features: Any,
         res = pycolmap.estimate_relative_pose(ws.camera(p.i), a, ws.camera(p.j), b, opts)
         if res is None:
             continue
-        pose = res["cam2_from_cam1"]
-        R = np.asarray(pose.rotation.matrix(), dtype=np.float64)
-        t = np.asarray(pose.translation, dtype=np.float64)
-        norm = np.linalg.norm(t)
-        if not (np.isfinite(R).all() and norm > 0):
+        R, t = _unit_pose(res["cam2_from_cam1"])
+        if R is None:
             continue
-        p.R_j_from_i, p.t_j_from_i = R, t / norm
+        p.R_j_from_i, p.t_j_from_i = R, t
         done += 1
     return done
