@@ -5,7 +5,7 @@ import pytest
 import torch
 from scipy.spatial.transform import Rotation
 
-from quacamfm.geometry.alignment import umeyama
+from quacamfm.geometry.alignment import rotation_angle_deg, umeyama
 
 
 def test_umeyama_recovers_known_similarity():
@@ -35,3 +35,20 @@ def test_umeyama_reflection_guard():
     # independent reference for the best proper rotation: scipy's Kabsch
     R_ref, _ = Rotation.align_vectors(xd.numpy(), xs.numpy())
     assert np.allclose(R.numpy(), R_ref.as_matrix(), atol=1e-8)
+
+
+def test_rotation_angle_deg_matches_rotvec_norm_batched_and_at_the_ends():
+    rng = np.random.default_rng(8)
+    axes = rng.normal(size=(5, 3))
+    axes /= np.linalg.norm(axes, axis=1, keepdims=True)
+    angles = np.array([0.0, 1e-3, 37.0, 120.0, 180.0])
+    R = Rotation.from_rotvec(axes * np.radians(angles)[:, None]).as_matrix()
+    got = rotation_angle_deg(R)
+    assert got.shape == (5,)
+    # near 0 arccos loses precision (1e-3 deg is ~1.5e-10 in the cosine): a loose tolerance there
+    assert np.allclose(got, angles, atol=1e-3)
+    # the relative angle of two rotations, and a rounding overshoot of the cosine is clipped
+    A, B = R[2], R[3]
+    assert rotation_angle_deg(A @ B.T) == pytest.approx(
+        np.degrees(np.linalg.norm(Rotation.from_matrix(A @ B.T).as_rotvec())))
+    assert rotation_angle_deg(np.eye(3) * (1.0 + 1e-12)) == 0.0

@@ -2,6 +2,8 @@
 
 * :func:`umeyama` -- least-squares similarity between corresponding points (Umeyama 1991);
 * :func:`rotation_mean` -- chordal L2 mean of rotations (SVD projection of their sum);
+* :func:`rotation_angle_deg` -- the geodesic angle of rotation matrices (numpy; the torch
+  metric of the evaluation layer is ``evaluation.metrics.rotation_angle_deg``);
 * :func:`align_poses` -- the similarity ``world_dst = s Q world_src + d`` that carries one
   set of ``cam_from_world`` poses onto another: ``Q`` from the cameras' rotations
   (``R_dst_i ~ R_src_i Q^T``), then ``s`` and ``d`` by least squares on the centres; usable
@@ -72,6 +74,15 @@ def rotation_mean(R: np.ndarray, weights: np.ndarray | None = None) -> np.ndarra
     U, _, Vt = np.linalg.svd(np.einsum("m,mij->ij", w, R))
     D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt)) or 1.0])
     return U @ D @ Vt
+
+
+def rotation_angle_deg(R: np.ndarray) -> np.ndarray:
+    """Geodesic angle in degrees of rotation matrices ``(..., 3, 3)``, shape ``(...)``:
+    ``arccos((trace R - 1) / 2)``, the cosine clipped to [-1, 1] against rounding. The angle
+    between two rotations ``A`` and ``B`` is ``rotation_angle_deg(A @ B.T)``."""
+    R = np.asarray(R, dtype=np.float64)
+    c = (np.trace(R, axis1=-2, axis2=-1) - 1.0) / 2.0
+    return np.degrees(np.arccos(np.clip(c, -1.0, 1.0)))
 
 
 @dataclass

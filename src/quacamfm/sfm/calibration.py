@@ -36,6 +36,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from quacamfm.geometry.alignment import rotation_angle_deg
 from quacamfm.matching import require
 
 __all__ = ["FocalEstimate", "essential_inliers", "estimate_focal_ratio",
@@ -146,10 +147,6 @@ def estimate_focal_ratio(pair_points: Sequence[tuple[int, int, np.ndarray, np.nd
                          "essential" if better else None)
 
 
-def _angle_deg(M: np.ndarray) -> float:
-    return float(np.degrees(np.arccos(np.clip((np.trace(M) - 1.0) / 2.0, -1.0, 1.0))))
-
-
 def estimate_focal_ratio_cycles(pair_points: Sequence[tuple[int, int, np.ndarray, np.ndarray]],
                                 sizes_hw: np.ndarray, known_focal: np.ndarray | None = None,
                                 guess: float = 1.2, max_pairs: int = 15,
@@ -190,7 +187,7 @@ def estimate_focal_ratio_cycles(pair_points: Sequence[tuple[int, int, np.ndarray
         for i, j, k in triplets:
             Rij, Rjk, Rik = rot[(i, j)], rot[(j, k)], rot[(i, k)]
             errs.append(180.0 if Rij is None or Rjk is None or Rik is None
-                        else _angle_deg(Rjk @ Rij @ Rik.T))
+                        else float(rotation_angle_deg(Rjk @ Rij @ Rik.T)))
         return float(np.median(errs))
 
     cycles = [median_cycle(p) for p in PHI_GRID]

@@ -21,7 +21,13 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from quacamfm.geometry.alignment import Similarity, align_poses, apply_similarity, rotation_mean
+from quacamfm.geometry.alignment import (
+    Similarity,
+    align_poses,
+    apply_similarity,
+    rotation_angle_deg,
+    rotation_mean,
+)
 
 from .verify import PairGeometry
 
@@ -51,8 +57,8 @@ def prior_agrees(R: np.ndarray, posed: np.ndarray, prior_R: np.ndarray,
     if len(idx) < 2:
         return False
     Q = rotation_mean(np.einsum("nji,njk->nik", R[idx], prior_R[idx]))
-    c = (np.einsum("nij,nij->n", prior_R[idx] @ Q.T, R[idx]) - 1.0) / 2.0
-    return bool(np.median(np.degrees(np.arccos(np.clip(c, -1.0, 1.0)))) < max_median_deg)
+    angles = rotation_angle_deg((prior_R[idx] @ Q.T) @ R[idx].transpose(0, 2, 1))
+    return bool(np.median(angles) < max_median_deg)
 
 
 def _links(pairs: Sequence[PairGeometry], k: int, posed: np.ndarray, min_inliers: int
@@ -92,8 +98,7 @@ def _consistent(links: list, R: np.ndarray, max_deg: float) -> list:
     R_best = best[1] @ R[best[0]]
     out = []
     for a, Rka, tka, w in links:
-        c = (np.trace((Rka @ R[a]) @ R_best.T) - 1.0) / 2.0
-        if np.degrees(np.arccos(np.clip(c, -1.0, 1.0))) <= max_deg:
+        if rotation_angle_deg((Rka @ R[a]) @ R_best.T) <= max_deg:
             out.append((a, Rka, tka, w))
     return out
 
