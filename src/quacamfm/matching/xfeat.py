@@ -17,10 +17,10 @@ from __future__ import annotations
 
 from typing import Any
 
-import numpy as np
 import torch
 
 from .base import Features, Matcher, Matches, require
+from .glue import glue_match
 from .images import load_image, to_full_resolution
 from .weights import load_checked
 
@@ -90,18 +90,8 @@ class XFeatLighterGlue(Matcher):
         return Features(xy, out["descriptors"].cpu(), out["scores"].cpu().numpy(),
                         loaded.full_hw, {"kp_net": out["keypoints"].cpu(), "net_wh": (w, h)})
 
-    @torch.inference_mode()
     def match(self, f_i: Features, f_j: Features) -> Matches:
-        def side(f: Features) -> dict[str, torch.Tensor]:
-            return {"keypoints": f.extra["kp_net"][None].float().to(self.device),
-                    "descriptors": f.descriptors[None].to(self.device),
-                    "image_size": torch.tensor([f.extra["net_wh"]], dtype=torch.float32,
-                                               device=self.device)}
-
-        out = self._glue({"image0": side(f_i), "image1": side(f_j)})
-        m = out["matches"][0].cpu().numpy()
-        s = out["scores"][0].cpu().numpy()
-        return Matches(m[:, 0], m[:, 1], np.clip(s, 0.0, 1.0))
+        return glue_match(self._glue, f_i, f_j, self.device)
 
     def describe(self) -> dict[str, Any]:
         return {"name": self.name, "max_side": self.max_side, "top_k": self.top_k,
