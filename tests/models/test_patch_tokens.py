@@ -9,50 +9,23 @@ import pytest
 import torch
 import torch.nn.functional as F
 from tiny_run import untrained_run
+from token_trunks import METHODS, C, D, G, net_inputs, random_targets, trunk_cfg, trunk_model
 from toy_scene import CHANNELS, GRID, toy_loss_drop
 
 from quacamfm.app.assets import default_checkpoint
 from quacamfm.configs.model import ModelConfig, field_help
-from quacamfm.geometry.canonical import to_reference_frame
-from quacamfm.geometry.quaternion import quat_to_rotmat
-from quacamfm.methods import CATALOG, build_predictor, get_method, load_checkpoint
+from quacamfm.methods import CATALOG, build_predictor, load_checkpoint
 from quacamfm.models.velocity import FrameTokenTransformer, reference_indicator, repeat_tokens
 
 torch.set_num_threads(1)
 
-G, C = 4, 6  # feature grid and channels: D_feat = C * G * G
-D = C * G * G
-METHODS = ["quacamfm", "quacamfm-lerp", "posereg", "diffusion"]
-
 
 def patch_cfg(method: str = "quacamfm", **kw) -> ModelConfig:
-    base = dict(backbone="tiny_cnn", backbone_weights="random", d_model=32, num_layers=2,
-                num_heads=4, ffn_dim=64, image_size=32, feature_grid=G, feature_scales=(1.0,),
-                time_repeats=2, tokens="patch")
-    base.update(kw)
-    return get_method(method).model_config(ModelConfig(**base))
+    return trunk_cfg("patch", method, **kw)
 
 
 def patch_model(method: str = "quacamfm", seed: int = 0, feat_dim: int = D, **kw):
-    torch.manual_seed(seed)
-    return CATALOG[method].model(patch_cfg(method, **kw), build_backbone=False,
-                                 feat_dim=feat_dim)
-
-
-def net_inputs(net: FrameTokenTransformer, B: int, N: int, seed: int = 0, dtype=torch.float32):
-    g = torch.Generator().manual_seed(seed)
-    feats = torch.randn(B, N, net.feat_dim, generator=g, dtype=dtype)
-    pose = torch.randn(B, N, net.pose_dim, generator=g, dtype=dtype) if net.pose_dim else None
-    t = torch.rand(B, generator=g, dtype=dtype) if net.use_time else None
-    return feats, pose, t
-
-
-def random_targets(B: int, N: int, seed: int = 0):
-    g = torch.Generator().manual_seed(seed)
-    q = torch.randn(B, N, 4, generator=g)
-    R = quat_to_rotmat(q / q.norm(dim=-1, keepdim=True))
-    R, t = to_reference_frame(R, torch.randn(B, N, 3, generator=g), ref=0)
-    return R.float(), t.float()
+    return trunk_model("patch", method, seed, feat_dim, **kw)
 
 
 # ---------------------------------------------------------------------------- config

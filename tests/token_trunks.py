@@ -1,0 +1,56 @@
+"""Shared set-up of the tests of the token trunks (``tests/models/test_patch_tokens.py``,
+``test_context_tokens.py``): a small config on a tiny CNN with a ``G x G`` grid of ``C``
+channels, the model of a catalog method, random network inputs and random reference-frame
+targets."""
+
+from __future__ import annotations
+
+import torch
+
+from quacamfm.configs.model import ModelConfig
+from quacamfm.geometry.canonical import to_reference_frame
+from quacamfm.geometry.quaternion import quat_to_rotmat
+from quacamfm.methods import CATALOG, get_method
+from quacamfm.models.velocity import FrameTokenTransformer
+
+G, C = 4, 6  # feature grid and channels: D_feat = C * G * G
+D = C * G * G
+METHODS = ["quacamfm", "quacamfm-lerp", "posereg", "diffusion"]
+
+
+def trunk_cfg(trunk: str, method: str = "quacamfm", **kw) -> ModelConfig:
+    """The small config of the ``trunk`` under test (``"patch"``, or ``"context"`` with 2
+    context layers), resolved by ``method``'s catalog entry; ``kw`` overrides any field,
+    ``tokens`` included."""
+    base = dict(backbone="tiny_cnn", backbone_weights="random", d_model=32, num_layers=2,
+                num_heads=4, ffn_dim=64, image_size=32, feature_grid=G, feature_scales=(1.0,),
+                time_repeats=2, tokens=trunk)
+    if trunk == "context":
+        base["context_layers"] = 2
+    base.update(kw)
+    return get_method(method).model_config(ModelConfig(**base))
+
+
+def trunk_model(trunk: str, method: str = "quacamfm", seed: int = 0, feat_dim: int = D, **kw):
+    """The catalog model of ``method`` on :func:`trunk_cfg`, seeded, without a backbone."""
+    torch.manual_seed(seed)
+    return CATALOG[method].model(trunk_cfg(trunk, method, **kw), build_backbone=False,
+                                 feat_dim=feat_dim)
+
+
+def net_inputs(net: FrameTokenTransformer, B: int, N: int, seed: int = 0, dtype=torch.float32):
+    """Random features ``(B, N, feat_dim)``, pose state and time (where the net takes them)."""
+    g = torch.Generator().manual_seed(seed)
+    feats = torch.randn(B, N, net.feat_dim, generator=g, dtype=dtype)
+    pose = torch.randn(B, N, net.pose_dim, generator=g, dtype=dtype) if net.pose_dim else None
+    t = torch.rand(B, generator=g, dtype=dtype) if net.use_time else None
+    return feats, pose, t
+
+
+def random_targets(B: int, N: int, seed: int = 0):
+    """Random ``cam_from_world`` rotations and translations in the frame of camera 0."""
+    g = torch.Generator().manual_seed(seed)
+    q = torch.randn(B, N, 4, generator=g)
+    R = quat_to_rotmat(q / q.norm(dim=-1, keepdim=True))
+    R, t = to_reference_frame(R, torch.randn(B, N, 3, generator=g), ref=0)
+    return R.float(), t.float()
