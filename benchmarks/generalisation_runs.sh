@@ -73,3 +73,34 @@ for D in "unseen:heldout:" "seen:seen:--max-sequences 25"; do
     --frames 10 $MAX --steps 10 --sweep solver=euler,heun --protocol posediffusion \
     --out out/sweep_solver10_$NAME
 done
+
+# 6. the embedded model's training budget spent (at most 90 min; docs/generalisation/budget.md):
+#    the frame trunk and the context trunk, same data and cache, one thread each, side by side.
+#    Step counts from the step cost (frame 2.4x cheaper): 16000 steps (77.1 min) and 7500 (71.8 min)
+OMP_NUM_THREADS=1 quacamfm train --preset cpu_v2 --out runs/v2_frame $P --steps 16000 \
+  --set model.tokens=frame --set model.patch_pool=0 &
+OMP_NUM_THREADS=1 quacamfm train --preset cpu_v2 --out runs/v2_ctx $P --steps 7500 &
+wait
+OMP_NUM_THREADS=1 ev Frame16k quacamfm:runs/v2_frame
+OMP_NUM_THREADS=1 ev Ctx7500 quacamfm:runs/v2_ctx
+PYTHONPATH=src python benchmarks/generalisation.py report out/gen_abl/{Context,Diffusion,Frame,Lerp,New,Old,PoseReg,Random,V1data,Finetune,Context1700,Frame16k,Ctx7500} \
+  --out docs/generalisation
+python benchmarks/generalisation_paired.py out/gen_abl/Frame16k out/gen_abl/Old \
+  --out docs/generalisation/paired_frame16k_old.md
+python benchmarks/generalisation_paired.py out/gen_abl/Frame16k out/gen_abl/Ctx7500 \
+  --out docs/generalisation/paired_frame16k_ctx7500.md
+# memorisation: 200 training sequences from the cached features, against the test split above
+for R in v2_main v2_ctx v2_frame; do
+  OMP_NUM_THREADS=1 QUACAMFM_DATA=data/synth_proc PYTHONPATH=src \
+    python benchmarks/diagnostics/train_eval.py runs/$R data/feature_cache_proc
+done
+# steps and solver of Frame16k (as in 5.)
+for D in "unseen:heldout:" "seen:seen:--max-sequences 25"; do
+  IFS=: read -r SPLIT NAME MAX <<< "$D"
+  quacamfm eval --method Frame16k=quacamfm:runs/v2_frame --data synthetic:data/synth_proc:$SPLIT \
+    --frames 10 $MAX --sweep steps=10,20,30,50,80 --protocol posediffusion --no-plots \
+    --out out/sweep_frame_steps_$NAME
+  quacamfm eval --method Frame16k=quacamfm:runs/v2_frame --data synthetic:data/synth_proc:$SPLIT \
+    --frames 10 $MAX --steps 10 --sweep solver=euler,heun --protocol posediffusion --no-plots \
+    --out out/sweep_frame_solver10_$NAME
+done
