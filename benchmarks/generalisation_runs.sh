@@ -76,7 +76,9 @@ done
 
 # 6. the embedded model's training budget spent (at most 90 min; docs/generalisation/budget.md):
 #    the frame trunk and the context trunk, same data and cache, one thread each, side by side.
-#    Step counts from the step cost (frame 2.4x cheaper): 16000 steps (77.1 min) and 7500 (71.8 min)
+#    Step counts from the step cost (frame 2.4x cheaper): 16000 steps (77.1 min) and 7500 (71.8 min).
+#    The first is the preset cpu_proc (same resolved config; a test checks it against
+#    docs/generalisation/v2_frame_config.json)
 OMP_NUM_THREADS=1 quacamfm train --preset cpu_v2 --out runs/v2_frame $P --steps 16000 \
   --set model.tokens=frame --set model.patch_pool=0 &
 OMP_NUM_THREADS=1 quacamfm train --preset cpu_v2 --out runs/v2_ctx $P --steps 7500 &

@@ -6,6 +6,7 @@ import csv
 import hashlib
 import json
 import math
+from pathlib import Path
 
 import pytest
 import torch
@@ -49,8 +50,22 @@ def _csv_rows(path):
 # ---------------------------------------------------------------------------- config
 
 
+def test_cpu_proc_preset_is_the_measured_frame16k_run():
+    """``cpu_proc`` is ``cpu_v2`` with the frame trunk and 16,000 steps, and resolves to the saved
+    config of the run it documents (docs/generalisation/v2_frame_config.json) once given that
+    run's data, cache and folder."""
+    cfg = get_preset("cpu_proc")
+    v2 = apply_overrides(get_preset("cpu_v2"), ["model.tokens=frame", "model.patch_pool=0",
+                                                 "optim.total_steps=16000"])
+    assert cfg == v2
+    saved = Path(__file__).resolve().parents[2] / "docs/generalisation/v2_frame_config.json"
+    run = apply_overrides(cfg, ["data.root=data/synth_proc", "out_dir=runs/v2_frame",
+                                "feature_cache_dir=data/feature_cache_proc"])
+    assert run == TrainConfig.from_dict(json.loads(saved.read_text()))
+
+
 def test_config_round_trip_and_strictness(tmp_path):
-    for name in ("paper", "cpu", "cpu_v2", "tiny"):
+    for name in ("paper", "cpu", "cpu_v2", "cpu_proc", "tiny"):
         cfg = get_preset(name)
         again = TrainConfig.from_dict(json.loads(json.dumps(cfg.to_dict())))
         assert again == cfg

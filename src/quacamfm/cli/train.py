@@ -39,7 +39,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     )
     p = subparsers.add_parser(
         "train",
-        help="train a pose model (presets paper / cpu / tiny)",
+        help="train a pose model (presets paper / cpu / cpu_v2 / cpu_proc / tiny)",
         description="Train a pose model. The resolved config is saved as <out>/config.json "
         "beside <out>/checkpoint.pt; metrics go to <out>/metrics.csv.",
         epilog=epilog,

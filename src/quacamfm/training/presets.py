@@ -1,4 +1,4 @@
-"""Named training presets: ``paper``, ``cpu``, ``cpu_v2``, ``tiny``.
+"""Named training presets: ``paper``, ``cpu``, ``cpu_v2``, ``cpu_proc``, ``tiny``.
 
 * ``paper``: the paper's setting (DINO ViT-S/16 fine-tuned, 224 px, bbox crops with jitter,
   transformer 8 layers / 8 heads / FFN 1024, d_model 512, 3..30 frames, bf16 on GPU, EMA,
@@ -18,6 +18,12 @@
   per sample), added to the frame token; 6,000 steps, the budget that fits about an hour on one
   thread of the 2-core development machine (no native bf16 there: float32). Meant for the
   procedural data (``quacamfm synth --preset proc``).
+* ``cpu_proc``: the best recipe measured for the procedural data within the embedded model's
+  90-minute training budget on the development machine (issue 17, ``Frame16k`` of
+  ``docs/generalisation/budget.md``): the ``cpu`` preset's frame trunk (one token per frame, no
+  context encoder, 2.4x cheaper per step than ``cpu_v2``) for 16,000 steps of at most 128
+  images (77 minutes on one thread, float32). Meant for ``quacamfm synth --preset proc``; it is
+  ``cpu_v2 --set model.tokens=frame --set model.patch_pool=0 --steps 16000``.
 * ``tiny``: seconds, for tests: a tiny random CNN frozen with cached features, 32 px, one
   transformer layer of width 32.
 """
@@ -77,6 +83,13 @@ def _cpu_v2() -> TrainConfig:
     return cfg
 
 
+def _cpu_proc() -> TrainConfig:
+    cfg = _cpu_v2()
+    cfg.model.tokens, cfg.model.patch_pool = "frame", 0
+    cfg.optim.total_steps = 16000
+    return cfg
+
+
 def _tiny() -> TrainConfig:
     return TrainConfig(
         model=ModelConfig(
@@ -95,7 +108,7 @@ def _tiny() -> TrainConfig:
 
 #: preset name -> factory of a fresh TrainConfig
 PRESETS: dict[str, Callable[[], TrainConfig]] = {
-    "paper": _paper, "cpu": _cpu, "cpu_v2": _cpu_v2, "tiny": _tiny,
+    "paper": _paper, "cpu": _cpu, "cpu_v2": _cpu_v2, "cpu_proc": _cpu_proc, "tiny": _tiny,
 }
 
 
