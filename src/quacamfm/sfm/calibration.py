@@ -39,6 +39,8 @@ import numpy as np
 from quacamfm.geometry.alignment import rotation_angle_deg
 from quacamfm.matching import require
 
+from .verify import ransac_options
+
 __all__ = ["FocalEstimate", "essential_inliers", "estimate_focal_ratio",
            "estimate_focal_ratio_cycles", "relative_rotation", "PHI_GRID"]
 
@@ -72,12 +74,8 @@ def _pinhole(pycolmap, hw: Sequence[float], f: float):
     return cam
 
 
-def _ransac(pycolmap, max_error: float, seed: int, trials: int = 2000):
-    opts = pycolmap.RANSACOptions()
-    opts.max_error = float(max_error)
-    opts.random_seed = int(seed)
-    opts.max_num_trials = trials  # verified pairs: about 200 trials suffice at 50% inliers
-    return opts
+#: RANSAC trials per pair: verified pairs need about 200 at 50% inliers
+_TRIALS = 2000
 
 
 def relative_rotation(points_i: np.ndarray, points_j: np.ndarray, hw_i: Sequence[float],
@@ -89,7 +87,7 @@ def relative_rotation(points_i: np.ndarray, points_j: np.ndarray, hw_i: Sequence
     res = pycolmap.estimate_relative_pose(
         _pinhole(pycolmap, hw_i, focal_i), np.asarray(points_i, np.float64),
         _pinhole(pycolmap, hw_j, focal_j), np.asarray(points_j, np.float64),
-        _ransac(pycolmap, max_error, seed))
+        ransac_options(max_error, seed, _TRIALS))
     if res is None:
         return None
     return np.asarray(res["cam2_from_cam1"].rotation.matrix(), dtype=np.float64)
@@ -104,7 +102,7 @@ def essential_inliers(points_i: np.ndarray, points_j: np.ndarray, hw_i: Sequence
                                              np.asarray(points_j, np.float64),
                                              _pinhole(pycolmap, hw_i, focal_i),
                                              _pinhole(pycolmap, hw_j, focal_j),
-                                             _ransac(pycolmap, max_error, seed))
+                                             ransac_options(max_error, seed, _TRIALS))
     return 0 if res is None else int(res["num_inliers"])
 
 
@@ -172,6 +170,9 @@ def estimate_focal_ratio_cycles(pair_points: Sequence[tuple[int, int, np.ndarray
     if not triplets:
         return FocalEstimate(None, None, [], 0, len(use), None, None, 0)
     needed = sorted({q for i, j, k in triplets for q in ((i, j), (j, k), (i, k))})
+    # (pair, focal_i, focal_j) -> R_{q[1]} from R_{q[0]}: a pair whose two focal lengths are
+    # known is estimated once, not once per phi (RANSAC is seeded: the same result)
+    estimated: dict[tuple, np.ndarray | None] = {}
 
     def median_cycle(phi: float) -> float:
         rot: dict[tuple[int, int], np.ndarray | None] = {}
@@ -179,10 +180,13 @@ def estimate_focal_ratio_cycles(pair_points: Sequence[tuple[int, int, np.ndarray
             i, j, a, b = by_pair[q]
             fi = known[i] if np.isfinite(known[i]) else phi * sizes_hw[i].max()
             fj = known[j] if np.isfinite(known[j]) else phi * sizes_hw[j].max()
-            R = relative_rotation(a, b, sizes_hw[i], sizes_hw[j], fi, fj, max_error, seed)
-            if R is not None and (i, j) != q:  # stored the other way round
-                R = R.T
-            rot[q] = R  # R_{q[1]} from R_{q[0]}
+            key = (q, float(fi), float(fj))
+            if key not in estimated:
+                R = relative_rotation(a, b, sizes_hw[i], sizes_hw[j], fi, fj, max_error, seed)
+                if R is not None and (i, j) != q:  # stored the other way round
+                    R = R.T
+                estimated[key] = R
+            rot[q] = estimated[key]
         errs = []
         for i, j, k in triplets:
             Rij, Rjk, Rik = rot[(i, j)], rot[(j, k)], rot[(i, k)]

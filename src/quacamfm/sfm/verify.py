@@ -103,6 +103,18 @@ def _unit_pose(pose: Any) -> tuple[np.ndarray | None, np.ndarray | None]:
     return R, t / norm
 
 
+def ransac_options(max_error: float, seed: int, max_trials: int | None = None) -> Any:
+    """pycolmap ``RANSACOptions`` with this threshold (pixels) and seed; ``max_trials``
+    ``None`` keeps pycolmap's default number of trials."""
+    pycolmap = require("pycolmap", extra="matching")
+    opts = pycolmap.RANSACOptions()
+    opts.max_error = float(max_error)
+    opts.random_seed = int(seed)
+    if max_trials is not None:
+        opts.max_num_trials = int(max_trials)
+    return opts
+
+
 def _config_name(g: Any) -> str:
     import pycolmap
 
@@ -123,9 +135,7 @@ def refit_uncalibrated(ws: Workspace, pairs: list[PairGeometry], features: Any,
     estimates its own).
     """
     pycolmap = require("pycolmap", extra="matching")
-    opts = pycolmap.RANSACOptions()
-    opts.max_error = float(max_error)
-    opts.random_seed = int(seed)
+    opts = ransac_options(max_error, seed)
     done = 0
     for p in pairs:
         if p.config != "UNCALIBRATED" or p.inlier_matches is None:
