@@ -132,33 +132,29 @@ def predictor(spec: str) -> Any:
     return _PREDICTORS[spec]
 
 
-def run_flow(sub: dict[str, Any]) -> dict[str, Any]:
-    pred = predictor(FLOW_SPEC)
+def run_predictor(spec: str, k: int, sub: dict[str, Any]) -> dict[str, Any]:
+    """Poses of the first (or consensus) prediction of the catalog method ``spec`` with ``k``
+    hypotheses (sampling seed 0), and its measured CPU / wall seconds."""
+    pred = predictor(spec)
     with Clock() as c:
-        out = pred.predict(sub, num_hypotheses=FLOW_K, generator=torch.Generator().manual_seed(0))
-    R = out.R_cam_from_world[0].double().numpy()
-    t = out.t_cam_from_world[0].double().numpy()
-    return {"R": R, "t": t, "valid": out.valid[0].numpy(), "cpu_s": c.cpu, "wall_s": c.wall}
-
-
-def run_colmap(sub: dict[str, Any]) -> dict[str, Any]:
-    pred = predictor("colmap")
-    with Clock() as c:
-        out = pred.predict(sub, num_hypotheses=1, generator=torch.Generator().manual_seed(0))
+        out = pred.predict(sub, num_hypotheses=k, generator=torch.Generator().manual_seed(0))
     return {"R": out.R_cam_from_world[0].double().numpy(),
             "t": out.t_cam_from_world[0].double().numpy(), "valid": out.valid[0].numpy(),
             "cpu_s": c.cpu, "wall_s": c.wall}
+
+
+def run_flow(sub: dict[str, Any]) -> dict[str, Any]:
+    return run_predictor(FLOW_SPEC, FLOW_K, sub)
+
+
+def run_colmap(sub: dict[str, Any]) -> dict[str, Any]:
+    return run_predictor("colmap", 1, sub)
 
 
 def run_guided(sub: dict[str, Any]) -> dict[str, Any]:
     """The guided flow (``quacamfm-guided``, default matcher), consensus of K = FLOW_K like
     ``flow``; its matching is inside the measured seconds."""
-    pred = predictor(GUIDED_SPEC)
-    with Clock() as c:
-        out = pred.predict(sub, num_hypotheses=FLOW_K, generator=torch.Generator().manual_seed(0))
-    return {"R": out.R_cam_from_world[0].double().numpy(),
-            "t": out.t_cam_from_world[0].double().numpy(), "valid": out.valid[0].numpy(),
-            "cpu_s": c.cpu, "wall_s": c.wall}
+    return run_predictor(GUIDED_SPEC, FLOW_K, sub)
 
 
 METHODS = {"flow": run_flow, "guided": run_guided, "colmap": run_colmap}
