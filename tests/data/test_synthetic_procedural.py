@@ -238,3 +238,117 @@ def test_max_sequences_per_category(proc_tiny: Path):
         Co3dDataset(proc_tiny, split="test", num_frames=3, max_sequences=0)
     with pytest.raises(ValueError, match="max_sequences"):
         DataConfig(max_sequences=0)
+
+
+# ------------------------------------------------------- version 2.1: affine deformations
+def _look_cam(eye, target, f: float, hw: tuple[int, int]) -> Cameras:
+    from quacamfm.data.synthetic.trajectory import look_at
+
+    eye = np.asarray(eye, dtype=np.float64)[None]
+    R = look_at(eye, np.asarray(target, dtype=np.float64)[None])[0]
+    H, W = hw
+    return Cameras(torch.from_numpy(R[None]), torch.from_numpy(-(R @ eye[0])[None]),
+                   torch.tensor([[f, f]], dtype=torch.float64),
+                   torch.tensor([[W / 2.0, H / 2.0]], dtype=torch.float64),
+                   torch.tensor([[float(H), float(W)]], dtype=torch.float64))
+
+
+def _rot(axis, ang: float) -> np.ndarray:
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_rotvec(np.asarray(axis, dtype=np.float64) / np.linalg.norm(axis)
+                                * ang).as_matrix()
+
+
+def test_deformed_sphere_renders_as_the_equivalent_ellipsoid():
+    # a sphere of radius r deformed by D = Q diag(a, b, c) Q^T is the ellipsoid with axes Q and
+    # radii r (a, b, c): same silhouette and the same shading (normals by the inverse transpose)
+    r, radii, Q = 0.5, np.array([1.6, 0.7, 1.1]), _rot([1.0, 2.0, 0.5], 0.8)
+    D = Q @ np.diag(radii) @ Q.T
+    R0 = _rot([0.0, 1.0, 0.3], 0.4)
+    deformed = Primitive("ellipsoid", (0.0, 1.0, 0.0), (r, r, r), _mat(R0), deform=_mat(D))
+    plain = Primitive("ellipsoid", (0.0, 1.0, 0.0), tuple(r * radii), _mat(R0 @ Q))
+    env = Environment(light_dir=(0.4, 0.8, 0.45))
+    hw = (72, 96)
+    for eye in ((0.3, 1.8, 3.0), (-2.5, 1.2, 1.0)):
+        cam = _look_cam(eye, (0.0, 1.0, 0.0), 70.0, hw)
+        rgb_d, mask_d = render_view(Scene("t", (deformed,), env), cam)
+        rgb_p, mask_p = render_view(Scene("t", (plain,), env), cam)
+        assert mask_d.sum() > 300
+        assert (mask_d != mask_p).sum() <= 0.02 * mask_d.sum()
+        both = mask_d & mask_p
+        diff = np.abs(rgb_d.astype(int) - rgb_p.astype(int))[both]
+        assert np.median(diff) <= 1 and np.percentile(diff, 95) <= 4
+
+
+def test_sheared_box_silhouette_is_the_projected_parallelepiped():
+    half = np.array([0.4, 0.3, 0.5])
+    D = np.array([[1.0, 0.6, 0.0], [0.0, 1.0, 0.0], [0.3, 0.0, 0.9]])
+    box = Primitive("box", (0.2, 0.8, -0.1), tuple(half), _mat(_rot([0, 1, 0], 0.5)),
+                    deform=_mat(D))
+    A = box.world_from_local_linear()
+    corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
+    world = (corners * half) @ A.T + np.asarray(box.center)
+    lo, hi = box.aabb()
+    assert (world >= lo - 1e-9).all() and (world <= hi + 1e-9).all()
+    cam = _look_cam((1.0, 2.2, 3.2), box.center, 80.0, (96, 128))
+    _, mask = render_view(Scene("t", (box,)), cam)
+    uv = cam.project(torch.from_numpy(world)[None])[0].numpy()
+    ys, xs = np.nonzero(mask)
+    # the silhouette of a convex solid is the convex hull of its projected corners: same extent
+    assert abs(xs.min() - uv[:, 0].min()) <= 1.5 and abs(xs.max() + 1 - uv[:, 0].max()) <= 1.5
+    assert abs(ys.min() - uv[:, 1].min()) <= 1.5 and abs(ys.max() + 1 - uv[:, 1].max()) <= 1.5
+    # interior points of the deformed box land in its mask
+    pts = box.interior_points(50, np.random.default_rng(0))
+    uv_in = cam.project(torch.from_numpy(pts)[None])[0].numpy().astype(int)
+    u, v = uv_in[:, 0], uv_in[:, 1]
+    assert mask[v, u].mean() > 0.97
+
+
+def test_deform_validation():
+    for bad in (((1.0, 0.0), (0.0, 1.0)), _mat(np.diag([1.0, 1.0, -1.0])),
+                _mat(np.diag([1.0, 1.0, 0.01])), _mat(np.full((3, 3), np.nan))):
+        with pytest.raises(ValueError, match="Primitive.deform"):
+            Primitive("box", (0.0, 0.0, 0.0), (1.0, 1.0, 1.0), deform=bad)
+    with pytest.raises(ValueError, match="deform"):
+        get_preset("proc", deform=1.5)
+    with pytest.raises(ValueError, match="deform"):
+        get_preset("tiny", deform=0.3)
+
+
+def test_proc_deform_preset_deforms_training_objects_only():
+    p = get_preset("proc_deform")
+    assert p.version == "2.1" and p.deform > 0 and p.num_frames == 12
+    assert p.to_dict()["deform"] == p.deform and "deform" not in get_preset("proc").to_dict()
+    counts = {True: 0, False: 0}
+    for j in range(6):
+        held = make_sequence(p, 0, "heldout_object", j).scene.primitives
+        assert not any(q.deform for q in held)  # the held-out style is never deformed
+        for cat in ("proc_object", "proc_room"):
+            for q in make_sequence(p, 0, cat, j).scene.primitives:
+                counts[bool(q.deform)] += 1
+                if q.deform:
+                    assert np.linalg.cond(np.asarray(q.deform)) <= 20
+    assert counts[True] > 0.3 * (counts[True] + counts[False]) and counts[False] > 0
+
+
+def test_version_2_0_draws_are_frozen():
+    # scene and camera draws of the first sequences of the ``proc`` preset, pinned when version
+    # 2.1 (deformations) was added: checked then to equal the version 2.0 generator's
+    import hashlib
+
+    p, h = get_preset("proc"), hashlib.sha256()
+    for cat in PROCEDURAL_CATEGORIES:
+        for j in range(3):
+            s = make_sequence(p, 0, cat, j)
+            for q in s.scene.primitives:
+                h.update(repr((q.kind, [round(x, 9) for x in q.center],
+                               [round(x, 9) for x in q.size])).encode())
+            h.update(repr([round(float(x), 9)
+                           for x in s.cameras.R_cam_from_world.flatten()]).encode())
+            h.update(s.name.encode())
+    assert h.hexdigest() == "9b0e06b69371aa94511383324514927803c5174d6b40615421483b31cc2ebd0f"
+
+
+def _mat(M) -> tuple:
+    return tuple(tuple(float(x) for x in row) for row in np.asarray(M))

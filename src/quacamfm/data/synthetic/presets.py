@@ -12,12 +12,15 @@ from dataclasses import asdict, dataclass, fields, replace
 from .procedural import HELDOUT_CAPTURES, PROCEDURAL_CATEGORIES, TRAIN_CAPTURES
 from .shapes import ALL_CATEGORIES, SEEN_CATEGORIES, UNSEEN_CATEGORIES
 
-__all__ = ["SYNTH_VERSION", "PROCEDURAL_VERSION", "SYNTH_KINDS", "SynthPreset", "PRESETS",
+__all__ = ["SYNTH_VERSION", "PROCEDURAL_VERSION", "PROCEDURAL_DEFORM_VERSION", "SYNTH_KINDS",
+           "SynthPreset", "PRESETS",
            "get_preset"]
 
 SYNTH_VERSION = "1.0"
 #: version of the procedural generator (:mod:`.procedural`, the ``proc`` preset)
 PROCEDURAL_VERSION = "2.0"
+#: version 2.1 of the procedural generator: version 2.0 plus random affine deformations
+PROCEDURAL_DEFORM_VERSION = "2.1"
 #: generator kinds: the 14 fixed categories of version 1.0, or procedural scenes (2.0)
 SYNTH_KINDS = ("categories", "procedural")
 
@@ -50,6 +53,9 @@ class SynthPreset:
             contrast, brightness, saturation, blur, noise, per-frame exposure jitter) and a JPEG
             quality drawn from ``jpeg_quality_range``.
         unseen_test_only: every sequence of an unseen category is in the test split.
+        deform: strength of the random affine deformations (shear, stretch) of the training
+            styles' objects, per primitive and per object (procedural version 2.1; 0: none,
+            which reproduces version 2.0 draw for draw).
     """
 
     name: str
@@ -77,6 +83,7 @@ class SynthPreset:
     photometric: bool = False
     jpeg_quality_range: tuple[int, int] = (55, 95)
     unseen_test_only: bool = False
+    deform: float = 0.0
 
     def __post_init__(self) -> None:
         if self.kind not in SYNTH_KINDS:
@@ -112,6 +119,9 @@ class SynthPreset:
             raise ValueError(
                 f"SynthPreset.low_quality_fraction={self.low_quality_fraction} must be in [0, 1]"
             )
+        if not 0.0 <= self.deform <= 1.0 or (self.deform and self.kind != "procedural"):
+            raise ValueError(f"SynthPreset.deform={self.deform} must be in [0, 1] (and 0 for "
+                             "a 'categories' preset)")
         if not 1 <= self.jpeg_quality <= 100:
             raise ValueError(f"SynthPreset.jpeg_quality={self.jpeg_quality} must be in [1, 100]")
 
@@ -134,6 +144,8 @@ class SynthPreset:
         if self.kind == "categories":
             for k in _V2_FIELDS:
                 d.pop(k)
+        if self.deform == 0.0:  # version 2.0 metadata stays byte-identical
+            d.pop("deform")
         return d
 
 
@@ -192,6 +204,29 @@ PRESETS: dict[str, SynthPreset] = {
         unseen_test_only=True,
         kind="procedural",
         version=PROCEDURAL_VERSION,
+    ),
+    # version 2.1: the version 2.0 generator plus random affine deformations (shear, stretch)
+    # of every training object, and more, shorter sequences against memorisation (12 frames,
+    # 2,270 training-style sequences against 1,500 of 24; same capture types and held-out style)
+    "proc_deform": SynthPreset(
+        name="proc_deform",
+        image_hw=(144, 192),
+        num_frames=12,
+        seen_categories=TRAIN_CAPTURES,
+        unseen_categories=HELDOUT_CAPTURES,
+        sequences_per_seen=0,
+        sequences_per_unseen=0,
+        test_fraction=0.1,
+        val_fraction=0.05,
+        category_counts=(("proc_object", 1500), ("proc_room", 400), ("proc_forward", 120),
+                         ("proc_walk", 250), ("heldout_object", 50)),
+        image_hw_choices=((144, 192), (192, 144), (160, 160), (135, 240), (150, 200)),
+        photometric=True,
+        low_quality_fraction=0.0,
+        unseen_test_only=True,
+        kind="procedural",
+        version=PROCEDURAL_DEFORM_VERSION,
+        deform=0.5,
     ),
     # the same generator at test scale (seconds)
     "proc_tiny": SynthPreset(

@@ -34,7 +34,7 @@ from __future__ import annotations
 
 import colorsys
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import torch
@@ -156,9 +156,46 @@ def _transformed(prims: list[Primitive], R: np.ndarray, shift: np.ndarray, scale
             R_world_from_local=tuple(tuple(float(x) for x in row) for row in Rp),
             color1=p.color1, color2=p.color2, texture=p.texture,
             tex_freq=p.tex_freq / scale, tex_axis=p.tex_axis, tex_waves=p.tex_waves,
-            image_tex=p.image_tex, image_scale=p.image_scale / scale,
+            image_tex=p.image_tex, image_scale=p.image_scale / scale, deform=p.deform,
         ))
     return out
+
+
+def _random_linear(rng: np.random.Generator, strength: float, max_cond: float) -> np.ndarray:
+    """A random ``(3, 3)`` shear-and-stretch ``I + s G`` (``G`` standard normal / sqrt(3),
+    ``s ~ U(0, strength)``), halved until ``det > 0`` and the condition number is at most
+    ``max_cond``."""
+    s = rng.uniform(0.0, strength)
+    G = rng.normal(size=(3, 3)) / math.sqrt(3.0)
+    A = np.eye(3) + s * G
+    while np.linalg.det(A) <= 0 or np.linalg.cond(A) > max_cond:
+        s *= 0.5
+        A = np.eye(3) + s * G
+    return A
+
+
+def _deformed(prims: list[Primitive], rng: np.random.Generator, strength: float
+              ) -> list[Primitive]:
+    """Random affine deformations of an object (version 2.1): each primitive sheared and
+    stretched about its own centre with probability 1/2, then (with probability 0.7) the whole
+    object by one more map ``x -> A x`` (attachments between primitives are kept)."""
+    out = [replace(p, deform=_mat(_random_linear(rng, strength, 3.0)))
+           if rng.uniform() < 0.5 else p for p in prims]
+    if rng.uniform() < 0.7:
+        A = _random_linear(rng, strength, 4.0)
+        glob = []
+        for p in out:
+            R = np.asarray(p.R_world_from_local, dtype=np.float64)
+            D = np.asarray(p.deform, dtype=np.float64) if p.deform else np.eye(3)
+            glob.append(replace(p, center=tuple(float(x) for x in A @ np.asarray(p.center)),
+                              deform=_mat(R.T @ A @ R @ D)))
+        out = glob
+    return out
+
+
+def _mat(M: np.ndarray) -> tuple:
+    return tuple(tuple(float(x) for x in row) for row in M)
+
 
 
 def _bounds(prims: list[Primitive]) -> tuple[np.ndarray, np.ndarray]:
@@ -329,9 +366,16 @@ def _room_env(rng: np.random.Generator, pool: _Pool, room: _Room) -> Environment
     )
 
 
-def _object(rng: np.random.Generator, pool: _Pool, radius: float, at=(0.0, 0.0)
-            ) -> list[Primitive]:
-    prims = _lathe(rng, pool) if rng.uniform() < 0.15 else _composition(rng, pool)
+def _object(rng: np.random.Generator, pool: _Pool, radius: float, at=(0.0, 0.0),
+            deform: float = 0.0) -> list[Primitive]:
+    """A random object: a banded lathe (15%) or a composition; with ``deform > 0`` a
+    composition is deformed (:func:`_deformed`; lathes stay rotationally symmetric)."""
+    if rng.uniform() < 0.15:
+        prims = _lathe(rng, pool)
+    else:
+        prims = _composition(rng, pool)
+        if deform > 0:
+            prims = _deformed(prims, rng, deform)
     return _normalised(prims, radius, rng.uniform(0, 2 * math.pi), at)
 
 
@@ -356,7 +400,7 @@ def _grouped(objects: list[list[Primitive]]) -> tuple[tuple[Primitive, ...], tup
 
 
 def _wall_objects(rng: np.random.Generator, pool: _Pool, room: _Room, keep_out: float,
-                  count: int) -> list[list[Primitive]]:
+                  count: int, deform: float = 0.0) -> list[list[Primitive]]:
     """``count`` objects standing near the walls, outside the central ``keep_out`` box."""
     objs = []
     for _ in range(count):
@@ -373,13 +417,13 @@ def _wall_objects(rng: np.random.Generator, pool: _Pool, room: _Room, keep_out: 
         else:
             z = (1 if side == 3 else -1) * band(room.hz)
             x = rng.uniform(-room.hx + r, room.hx - r)
-        objs.append(_object(rng, pool, r, (x, z)))
+        objs.append(_object(rng, pool, r, (x, z), deform))
     return objs
 
 
-def _scene_object(rng, pool, image_hw, n, heldout):
+def _scene_object(rng, pool, image_hw, n, heldout, deform=0.0):
     prims = (_normalised(_tube(rng, pool), rng.uniform(0.5, 0.9), rng.uniform(0, 2 * math.pi))
-             if heldout else _object(rng, pool, rng.uniform(0.5, 0.9)))
+             if heldout else _object(rng, pool, rng.uniform(0.5, 0.9), deform=deform))
     env = _outdoor_env(rng, pool, heldout)
     scene = Scene("heldout_object" if heldout else "proc_object", tuple(prims), env,
                   tuple(pool.images))
@@ -389,18 +433,18 @@ def _scene_object(rng, pool, image_hw, n, heldout):
     return scene, cams, info
 
 
-def _scene_room(rng, pool, image_hw, n):
+def _scene_room(rng, pool, image_hw, n, deform=0.0):
     room = _Room(rng.uniform(2.5, 4.5), rng.uniform(2.5, 4.5), rng.uniform(2.4, 3.4))
     objs = []
     for _ in range(int(rng.integers(1, 4))):
         ang, rr = rng.uniform(0, 2 * math.pi), rng.uniform(0.0, 0.5)
         objs.append(_object(rng, pool, rng.uniform(0.3, 0.6),
-                            (rr * math.cos(ang), rr * math.sin(ang))))
+                            (rr * math.cos(ang), rr * math.sin(ang)), deform))
     lo, hi = _bounds([p for o in objs for p in o])
     center = 0.5 * (lo + hi)
     r_obj = 0.5 * float(np.linalg.norm(hi - lo))
     limit = min(room.hx, room.hz) - 1.0
-    objs += _wall_objects(rng, pool, room, limit + 0.5, int(rng.integers(0, 5)))
+    objs += _wall_objects(rng, pool, room, limit + 0.5, int(rng.integers(0, 5)), deform)
     prims, groups = _grouped(objs)
     scene = Scene("proc_room", prims, _room_env(rng, pool, room), tuple(pool.images), groups)
     f = rng.uniform(0.9, 1.8)
@@ -414,13 +458,13 @@ def _scene_room(rng, pool, image_hw, n):
     return scene, cams, info
 
 
-def _scene_forward(rng, pool, image_hw, n):
+def _scene_forward(rng, pool, image_hw, n, deform=0.0):
     room = _Room(rng.uniform(2.0, 4.0), rng.uniform(2.5, 4.5), rng.uniform(2.4, 3.4))
     objs = []
     for _ in range(int(rng.integers(2, 7))):
         r = rng.uniform(0.2, 0.6)
         objs.append(_object(rng, pool, r, (rng.uniform(-room.hx + r, room.hx - r),
-                                           rng.uniform(-room.hz + 1.8, room.hz - r))))
+                                           rng.uniform(-room.hz + 1.8, room.hz - r)), deform))
     prims, groups = _grouped(objs)
     scene = Scene("proc_forward", prims, _room_env(rng, pool, room), tuple(pool.images), groups)
     base = np.array([rng.uniform(-0.5, 0.5) * room.hx, rng.uniform(1.0, 1.7), -room.hz + 0.6])
@@ -447,10 +491,11 @@ def _scene_forward(rng, pool, image_hw, n):
     return scene, _cameras(R, eye, f, image_hw), {"focal_ndc": float(f), "spread": [sx, sy]}
 
 
-def _scene_walk(rng, pool, image_hw, n):
+def _scene_walk(rng, pool, image_hw, n, deform=0.0):
     room = _Room(rng.uniform(1.8, 3.0), rng.uniform(3.5, 6.0), rng.uniform(2.4, 3.2))
     keep = room.hx - 1.0
-    prims, groups = _grouped(_wall_objects(rng, pool, room, keep + 0.3, int(rng.integers(3, 8))))
+    prims, groups = _grouped(_wall_objects(rng, pool, room, keep + 0.3, int(rng.integers(3, 8)),
+                                           deform))
     scene = Scene("proc_walk", prims, _room_env(rng, pool, room), tuple(pool.images), groups)
     s = np.linspace(0.0, 1.0, n)
     length = rng.uniform(1.0, 2 * room.hz - 2.0)
@@ -472,18 +517,24 @@ def _scene_walk(rng, pool, image_hw, n):
 
 
 def procedural_sequence(category: str, rng: np.random.Generator, num_frames: int,
-                        image_hw: tuple[int, int]) -> tuple[Scene, Cameras, dict]:
+                        image_hw: tuple[int, int], deform: float = 0.0
+                        ) -> tuple[Scene, Cameras, dict]:
     """Draw one procedural scene and its ``num_frames`` cameras (see the module docstring).
+
+    ``deform`` (version 2.1; 0 = version 2.0, draw for draw): strength of the random affine
+    deformations of the training styles' objects (:func:`_deformed`); the held-out style's
+    tubes are never deformed.
 
     Returns ``(scene, cameras (N,), info)``; everything is a function of ``rng``'s state.
     ``info["texture_sources"]`` names the origin of every image texture of the scene (in the
     order of ``scene.textures``: ``"image:<bank file>"`` or ``"pattern:<kind>"``)."""
     builders = {
-        "proc_object": lambda pool: _scene_object(rng, pool, image_hw, num_frames, False),
+        "proc_object": lambda pool: _scene_object(rng, pool, image_hw, num_frames, False,
+                                                  deform),
         "heldout_object": lambda pool: _scene_object(rng, pool, image_hw, num_frames, True),
-        "proc_room": lambda pool: _scene_room(rng, pool, image_hw, num_frames),
-        "proc_forward": lambda pool: _scene_forward(rng, pool, image_hw, num_frames),
-        "proc_walk": lambda pool: _scene_walk(rng, pool, image_hw, num_frames),
+        "proc_room": lambda pool: _scene_room(rng, pool, image_hw, num_frames, deform),
+        "proc_forward": lambda pool: _scene_forward(rng, pool, image_hw, num_frames, deform),
+        "proc_walk": lambda pool: _scene_walk(rng, pool, image_hw, num_frames, deform),
     }
     if category not in builders:
         raise ValueError(f"unknown procedural category {category!r}; known: "

@@ -88,10 +88,18 @@ class Primitive:
     tex_waves: tuple = ((1.0, 0.0, 0.0, 0.0), (0.0, 1.0, 0.0, 1.0), (0.0, 0.0, 1.0, 2.0))
     image_tex: int = -1
     image_scale: float = 1.0
+    deform: tuple = ()
 
     def __post_init__(self) -> None:
         if self.kind not in _KINDS:
             raise ValueError(f"Primitive.kind={self.kind!r} is not one of {_KINDS}")
+        if self.deform:
+            D = np.asarray(self.deform, dtype=np.float64)
+            if D.shape != (3, 3) or not np.isfinite(D).all() or np.linalg.det(D) <= 0 \
+                    or np.linalg.cond(D) > 20.0:
+                raise ValueError(f"Primitive.deform={self.deform} must be a finite (3, 3) "
+                                 "matrix with a positive determinant and condition number "
+                                 "<= 20")
         s = self.size
         bad = (
             (min(s) < 0 or max(s[0], s[1]) <= 0 or s[2] <= 0)
@@ -108,8 +116,7 @@ class Primitive:
             half = np.array([r, self.size[2], r])
         else:
             half = np.asarray(self.size, dtype=np.float64)
-        R = np.abs(np.asarray(self.R_world_from_local, dtype=np.float64))
-        ext = R @ half
+        ext = np.abs(self.world_from_local_linear()) @ half
         c = np.asarray(self.center, dtype=np.float64)
         return c - ext, c + ext
 
@@ -128,8 +135,12 @@ class Primitive:
             ang = rng.uniform(0.0, 2 * math.pi, size=n)
             rr = np.sqrt(rng.uniform(0.0, 1.0, size=n)) * rad
             local = np.stack([rr * np.cos(ang), y, rr * np.sin(ang)], axis=1)
+        return local @ self.world_from_local_linear().T + np.asarray(self.center)
+
+    def world_from_local_linear(self) -> np.ndarray:
+        """``(3, 3)`` linear part ``R D`` of the local-to-world map (``R`` without a deform)."""
         R = np.asarray(self.R_world_from_local, dtype=np.float64)
-        return local @ R.T + np.asarray(self.center)
+        return R @ np.asarray(self.deform, dtype=np.float64) if self.deform else R
 
 
 @dataclass(frozen=True)
@@ -218,9 +229,12 @@ def _packed(prims: list[Primitive], dtype: torch.dtype) -> dict[str, torch.Tenso
     def t(x):
         return torch.tensor(np.asarray(x, dtype=np.float64), dtype=dtype)
 
+    # "R" is G with local = G^T (world - center) and world normal = G (local normal): the
+    # rotation itself for an undeformed primitive (bit for bit), (R D)^-T for a deformed one
     return {
         "center": t([p.center for p in prims]),  # (K, 3)
-        "R": t([p.R_world_from_local for p in prims]),  # (K, 3, 3)
+        "R": t([p.R_world_from_local if not p.deform
+                else np.linalg.inv(p.world_from_local_linear()).T for p in prims]),  # (K, 3, 3)
         "size": t([p.size for p in prims]),  # (K, 3)
     }
 
@@ -567,8 +581,9 @@ def _render_view(scene: Scene, camera: Cameras, dtype: torch.dtype):
     if bool((itex >= 0).any()):
         for k in sorted({p.image_tex for p in prim if p.image_tex >= 0}):
             _need_atlas(atlas, k, "Primitive.image_tex")
-        Rk = torch.tensor(np.asarray([p.R_world_from_local for p in prim]), dtype=dtype)
-        n_l = torch.einsum("mji,mj->mi", Rk[hit["idx"]], hit["n"])  # local normal R^T n
+        Rk = torch.tensor(np.asarray([p.world_from_local_linear() for p in prim]), dtype=dtype)
+        # local direction of the normal, (R D)^T n: picks the projection axis (a box face's)
+        n_l = torch.einsum("mji,mj->mi", Rk[hit["idx"]], hit["n"])
         ax = n_l.abs().argmax(dim=-1)
         sc = torch.tensor([p.image_scale for p in prim], dtype=dtype)[hit["idx"]][:, None]
         pl = hit["p_local"] * sc
