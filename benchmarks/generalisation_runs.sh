@@ -106,3 +106,19 @@ for D in "unseen:heldout:" "seen:seen:--max-sequences 25"; do
     --frames 10 $MAX --steps 10 --sweep solver=euler,heun --protocol posediffusion --no-plots \
     --out out/sweep_frame_solver10_$NAME
 done
+# 7. the data lever against memorisation (docs/generalisation/deform.md): generator version 2.1
+#    (preset proc_deform: random affine deformations of the training objects, 12 frames,
+#    2,270 training-style sequences; seed 1, so no scene of it is a version 2.0 test scene)
+#    and the Frame16k recipe (preset cpu_proc) on it, alone on the machine with two threads
+quacamfm synth data/synth_deform --preset proc_deform --seed 1 --workers 2
+OMP_NUM_THREADS=2 quacamfm train --preset cpu_proc --data data/synth_deform --out runs/v21_frame \
+  --set feature_cache_dir=data/feature_cache_deform
+OMP_NUM_THREADS=1 ev Deform16k quacamfm:runs/v21_frame
+PYTHONPATH=src python benchmarks/generalisation.py report out/gen_abl/{Context,Diffusion,Frame,Lerp,New,Old,PoseReg,Random,V1data,Finetune,Context1700,Frame16k,Ctx7500,Deform16k} \
+  --out docs/generalisation
+python benchmarks/generalisation_paired.py out/gen_abl/Deform16k out/gen_abl/Frame16k \
+  --out docs/generalisation/paired_deform16k_frame16k.md
+python benchmarks/generalisation_paired.py out/gen_abl/Deform16k out/gen_abl/Old \
+  --out docs/generalisation/paired_deform16k_old.md
+OMP_NUM_THREADS=1 QUACAMFM_DATA=data/synth_deform PYTHONPATH=src \
+  python benchmarks/diagnostics/train_eval.py runs/v21_frame data/feature_cache_deform

@@ -260,6 +260,11 @@ def test_train_keys_augment_and_epochs(official):
     assert not torch.allclose(d["images"], a["images"])  # augmentation changed pixels
     with pytest.raises(ValueError, match="N=60"):
         plain[(0, 60)]
+    # a range that can draw more frames than the shortest kept sequence has is refused up front
+    # (before a training run spends its feature caching), naming that sequence
+    with pytest.raises(ValueError, match=r"num_frames=\(3, 500\).*apple/.*min_frames"):
+        Co3dDataset(root, categories=["apple"], split="train", num_frames=(3, 500),
+                    image_size=S, min_frames=3)
 
 
 def test_bbox_crop_uses_mask(official):

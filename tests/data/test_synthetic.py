@@ -403,3 +403,11 @@ def test_cli_synth(tmp_path: Path, capsys):
     assert "not empty" in capsys.readouterr().err
     assert main([*argv, "--overwrite"]) == 0
     assert main(["synth", str(tmp_path / "x"), "--categories", "synth_nope"]) == 2
+
+
+def test_cli_synth_offers_every_preset():
+    from quacamfm.cli.main import build_parser
+
+    parser = build_parser()
+    for name in PRESETS:
+        assert parser.parse_args(["synth", "out", "--preset", name]).preset == name

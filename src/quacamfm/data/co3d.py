@@ -297,6 +297,14 @@ class Co3dDataset(Dataset):
         self.stats["sequences_kept"] = len(self._seqs)
         self.stats["frames_kept"] = int(sum(len(s) for s in self._seqs))
         log.info("Co3dDataset(%s, split=%s): %s", self.root, split, self.stats)
+        if not isinstance(self.num_frames, int) and self._seqs:
+            short = min(self._seqs, key=len)
+            if len(short) < self.num_frames[1]:
+                raise ValueError(
+                    f"num_frames={tuple(self.num_frames)} draws up to {self.num_frames[1]} "
+                    f"frames, but {short.category}/{short.name} under {self.root} has "
+                    f"{len(short)} (min_frames={self.min_frames} keeps it): lower the range's "
+                    "upper end (training: data.n_range) or raise min_frames")
 
         self._tuples: list[tuple[int, list[int]]] | None = None
         if split != "train":
