@@ -122,3 +122,6 @@ python benchmarks/generalisation_paired.py out/gen_abl/Deform16k out/gen_abl/Old
   --out docs/generalisation/paired_deform16k_old.md
 OMP_NUM_THREADS=1 QUACAMFM_DATA=data/synth_deform PYTHONPATH=src \
   python benchmarks/diagnostics/train_eval.py runs/v21_frame data/feature_cache_deform
+# its own version 2.1 test split (in distribution for it), against its training sequences above
+quacamfm eval --method Deform16k=quacamfm:runs/v21_frame --data synthetic:data/synth_deform:seen \
+  --frames 10 --max-sequences 25 --protocol posediffusion --no-plots --out out/gen_abl_v21test/Deform16k
