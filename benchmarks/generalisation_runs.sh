@@ -125,3 +125,11 @@ OMP_NUM_THREADS=1 QUACAMFM_DATA=data/synth_deform PYTHONPATH=src \
 # its own version 2.1 test split (in distribution for it), against its training sequences above
 quacamfm eval --method Deform16k=quacamfm:runs/v21_frame --data synthetic:data/synth_deform:seen \
   --frames 10 --max-sequences 25 --protocol posediffusion --no-plots --out out/gen_abl_v21test/Deform16k
+# steps and solver of Deform16k on the held-out style (side by side, one thread each)
+quacamfm eval --method Deform16k=quacamfm:runs/v21_frame --data synthetic:data/synth_proc:unseen \
+  --frames 10 --sweep steps=10,20,30,50,80 --protocol posediffusion --no-plots \
+  --out out/sweep_deform_steps_heldout &
+quacamfm eval --method Deform16k=quacamfm:runs/v21_frame --data synthetic:data/synth_proc:unseen \
+  --frames 10 --steps 10 --sweep solver=euler,heun --protocol posediffusion --no-plots \
+  --out out/sweep_deform_solver10_heldout &
+wait
