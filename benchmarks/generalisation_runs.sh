@@ -133,3 +133,28 @@ quacamfm eval --method Deform16k=quacamfm:runs/v21_frame --data synthetic:data/s
   --frames 10 --steps 10 --sweep solver=euler,heun --protocol posediffusion --no-plots \
   --out out/sweep_deform_solver10_heldout &
 wait
+# 8. the paper's claims on the version 2.1 data (docs/generalisation/claims_v21.md): QuacamFM,
+#    QuacamFM-lerp, PoseReg and Diffusion, the frame trunk (preset cpu_proc) at the arm budget
+#    (2,000 steps of at most 64 images, one thread each, two at a time); scored on the version
+#    2.0 test split (seen capture types, 25 each), the held-out style (100) and the v1 renderer
+A21="--preset cpu_proc --steps 2000 --set data.images_per_batch=64 --data data/synth_deform \
+  --set feature_cache_dir=data/feature_cache_deform --set data.n_range=[3,12]"
+OMP_NUM_THREADS=1 quacamfm train $A21 --out runs/abl21_quacamfm &
+OMP_NUM_THREADS=1 quacamfm train $A21 --out runs/abl21_lerp --rotation-path lerp &
+wait
+OMP_NUM_THREADS=1 quacamfm train $A21 --out runs/abl21_posereg --method posereg &
+OMP_NUM_THREADS=1 quacamfm train $A21 --out runs/abl21_diffusion --method diffusion &
+wait
+ev21() {
+  PYTHONPATH=src python benchmarks/generalisation.py --out out/gen_abl21/$1 --method "$1=$2" \
+    --sets proc,v1 --max-sequences 25
+  PYTHONPATH=src python benchmarks/generalisation.py --out out/gen_abl21/$1 --method "$1=$2" \
+    --sets heldout --max-sequences 100
+}
+(OMP_NUM_THREADS=1 ev21 QuacamFM quacamfm:runs/abl21_quacamfm
+ OMP_NUM_THREADS=1 ev21 Lerp quacamfm-lerp:runs/abl21_lerp) &
+(OMP_NUM_THREADS=1 ev21 Diffusion diffusion:runs/abl21_diffusion
+ OMP_NUM_THREADS=1 ev21 PoseReg posereg:runs/abl21_posereg) &
+wait
+PYTHONPATH=src python benchmarks/generalisation.py report out/gen_abl21/{QuacamFM,Lerp,PoseReg,Diffusion} \
+  --out docs/generalisation/claims_v21
