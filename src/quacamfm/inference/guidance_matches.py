@@ -40,6 +40,7 @@ from quacamfm.matching import (
     require,
 )
 from quacamfm.matching.opencv_sift import SiftConfig, sift_matches
+from quacamfm.sfm.verify import ransac_options
 
 __all__ = ["OPENCV_SIFT", "guidance_matcher_names", "check_guidance_matcher", "to_crop_pixels",
            "GuidanceMatcher"]
@@ -146,9 +147,7 @@ class GuidanceMatcher:
                 continue
             pi, pj, score = xy[i][m.idx_i], xy[j][m.idx_j], m.scores
             if sift.ransac:
-                opts = pycolmap.RANSACOptions()
-                opts.max_error = float(sift.ransac_px)
-                opts.random_seed = 0
+                opts = ransac_options(sift.ransac_px, seed=0)
                 res = pycolmap.estimate_fundamental_matrix(pi, pj, opts)
                 if res is None:
                     continue
