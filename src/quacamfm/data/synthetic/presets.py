@@ -153,6 +153,29 @@ _V2_FIELDS = ("kind", "category_counts", "image_hw_choices", "photometric",
               "jpeg_quality_range", "unseen_test_only")
 
 
+# version 2.0 (procedural): a new object or scene per sequence, four capture types (object
+# orbits, orbits inside rooms, forward-facing, walk-throughs), random materials, natural-image
+# and procedural textures, lights, focal lengths and aspect ratios, photometric augmentation;
+# plus a held-out renderer style (test split only). 24 frames per sequence.
+_PROC = SynthPreset(
+    name="proc",
+    image_hw=(144, 192),
+    num_frames=24,
+    seen_categories=TRAIN_CAPTURES,
+    unseen_categories=HELDOUT_CAPTURES,
+    sequences_per_seen=0,
+    sequences_per_unseen=0,
+    category_counts=(("proc_object", 800), ("proc_room", 250), ("proc_forward", 150),
+                     ("proc_walk", 300), ("heldout_object", 100)),
+    image_hw_choices=((144, 192), (192, 144), (160, 160), (135, 240), (150, 200)),
+    photometric=True,
+    low_quality_fraction=0.0,
+    unseen_test_only=True,
+    kind="procedural",
+    version=PROCEDURAL_VERSION,
+)
+
+
 PRESETS: dict[str, SynthPreset] = {
     # for tests: seconds. Fewer than 50 frames per sequence (CO3D filters drop < 50 frames).
     "tiny": SynthPreset(
@@ -184,47 +207,18 @@ PRESETS: dict[str, SynthPreset] = {
         sequences_per_seen=170,
         sequences_per_unseen=75,
     ),
-    # version 2.0 (procedural): a new object or scene per sequence, four capture types (object
-    # orbits, orbits inside rooms, forward-facing, walk-throughs), random materials, natural-image
-    # and procedural textures, lights, focal lengths and aspect ratios, photometric augmentation;
-    # plus a held-out renderer style (test split only). 24 frames per sequence.
-    "proc": SynthPreset(
-        name="proc",
-        image_hw=(144, 192),
-        num_frames=24,
-        seen_categories=TRAIN_CAPTURES,
-        unseen_categories=HELDOUT_CAPTURES,
-        sequences_per_seen=0,
-        sequences_per_unseen=0,
-        category_counts=(("proc_object", 800), ("proc_room", 250), ("proc_forward", 150),
-                         ("proc_walk", 300), ("heldout_object", 100)),
-        image_hw_choices=((144, 192), (192, 144), (160, 160), (135, 240), (150, 200)),
-        photometric=True,
-        low_quality_fraction=0.0,
-        unseen_test_only=True,
-        kind="procedural",
-        version=PROCEDURAL_VERSION,
-    ),
+    "proc": _PROC,
     # version 2.1: the version 2.0 generator plus random affine deformations (shear, stretch)
     # of every training object, and more, shorter sequences against memorisation (12 frames,
     # 2,270 training-style sequences against 1,500 of 24; same capture types and held-out style)
-    "proc_deform": SynthPreset(
+    "proc_deform": replace(
+        _PROC,
         name="proc_deform",
-        image_hw=(144, 192),
         num_frames=12,
-        seen_categories=TRAIN_CAPTURES,
-        unseen_categories=HELDOUT_CAPTURES,
-        sequences_per_seen=0,
-        sequences_per_unseen=0,
         test_fraction=0.1,
         val_fraction=0.05,
         category_counts=(("proc_object", 1500), ("proc_room", 400), ("proc_forward", 120),
                          ("proc_walk", 250), ("heldout_object", 50)),
-        image_hw_choices=((144, 192), (192, 144), (160, 160), (135, 240), (150, 200)),
-        photometric=True,
-        low_quality_fraction=0.0,
-        unseen_test_only=True,
-        kind="procedural",
         version=PROCEDURAL_DEFORM_VERSION,
         deform=0.5,
     ),

@@ -136,11 +136,16 @@ def _material(rng: np.random.Generator, pool: _Pool, heldout: bool, banded: bool
     return mat
 
 
+def _mat(M: np.ndarray) -> tuple:
+    """A ``(3, 3)`` array as the nested float tuple that :class:`Primitive` stores."""
+    return tuple(tuple(float(x) for x in row) for row in M)
+
+
 def _prim(kind: str, center, size, R=None, **mat) -> Primitive:
     R = np.eye(3) if R is None else np.asarray(R)
     return Primitive(kind=kind, center=tuple(float(x) for x in center),
                      size=tuple(float(x) for x in size),
-                     R_world_from_local=tuple(tuple(float(x) for x in row) for row in R), **mat)
+                     R_world_from_local=_mat(R), **mat)
 
 
 def _transformed(prims: list[Primitive], R: np.ndarray, shift: np.ndarray, scale: float
@@ -153,7 +158,7 @@ def _transformed(prims: list[Primitive], R: np.ndarray, shift: np.ndarray, scale
         out.append(Primitive(
             kind=p.kind, center=tuple(float(x) for x in c),
             size=tuple(float(x) * scale for x in p.size),
-            R_world_from_local=tuple(tuple(float(x) for x in row) for row in Rp),
+            R_world_from_local=_mat(Rp),
             color1=p.color1, color2=p.color2, texture=p.texture,
             tex_freq=p.tex_freq / scale, tex_axis=p.tex_axis, tex_waves=p.tex_waves,
             image_tex=p.image_tex, image_scale=p.image_scale / scale, deform=p.deform,
@@ -188,14 +193,9 @@ def _deformed(prims: list[Primitive], rng: np.random.Generator, strength: float
             R = np.asarray(p.R_world_from_local, dtype=np.float64)
             D = np.asarray(p.deform, dtype=np.float64) if p.deform else np.eye(3)
             glob.append(replace(p, center=tuple(float(x) for x in A @ np.asarray(p.center)),
-                              deform=_mat(R.T @ A @ R @ D)))
+                                deform=_mat(R.T @ A @ R @ D)))
         out = glob
     return out
-
-
-def _mat(M: np.ndarray) -> tuple:
-    return tuple(tuple(float(x) for x in row) for row in M)
-
 
 
 def _bounds(prims: list[Primitive]) -> tuple[np.ndarray, np.ndarray]:
