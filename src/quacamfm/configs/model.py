@@ -89,6 +89,12 @@ class ModelConfig:
         "with tokens='context': layers of the patch-token context encoder, alternating "
         "frame-wise and global attention (>= 2; other token modes require the default 4)",
     )
+    correlation: bool = _f(
+        False,
+        "with tokens='frame' or 'context': add to every frame token an embedding of the cosine "
+        "correlations between its g x g cells and those of the reference frame and of the other "
+        "frames (models/correlation.py; computed once per sample; needs feature_grid >= 2)",
+    )
     # --- flow
     rotation_path: str = _f(
         "slerp", "rotation path: 'slerp' (QuacamFM, angular velocity) or 'lerp' (QuacamFM-lerp)"
@@ -182,6 +188,16 @@ class ModelConfig:
             raise ValueError(
                 "ModelConfig.tokens='context' needs context_layers >= 2 (frame-wise, then global "
                 f"attention), got context_layers={n_ctx}"
+            )
+        if not isinstance(self.correlation, bool):
+            raise ValueError(
+                f"ModelConfig.correlation must be true or false, got {self.correlation!r}"
+            )
+        if self.correlation and (self.tokens == "patch" or self.feature_grid < 2):
+            raise ValueError(
+                "ModelConfig.correlation=True needs tokens='frame' or 'context' and "
+                f"feature_grid >= 2 (it correlates the cells of the grid), got "
+                f"tokens={self.tokens!r}, feature_grid={self.feature_grid}"
             )
         if self.tokens != "context" and n_ctx != _CONTEXT_LAYERS:
             raise ValueError(

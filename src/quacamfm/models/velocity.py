@@ -51,6 +51,12 @@ time enter only the frame trunk, so the context is shared by all time repeats, f
 hypotheses, and a step costs what a frame-mode step costs. Equivariant to permutations of
 frames 1..N-1 as well.
 
+**Cell correlations** (``cfg.correlation = True``, frame or context tokens). The image part of
+the frame token also gets ``RefMLP(c_i0) + mean_{j != i} PairMLP(c_ij)``, where ``c_ij`` are the
+cosines between the ``g x g`` cells of frames i and j
+(:class:`~quacamfm.models.correlation.CellCorrelation`): how the frames' contents correspond,
+not what they look like. Once per sample, as the context.
+
 :meth:`FrameTokenTransformer.frame_tokens` returns the image part only, ``(B, N, d_model)``
 (frame and context modes) or the patch tokens ``(B, N, P, d_model)`` (patch mode); both repeat
 along the batch
@@ -70,6 +76,7 @@ from torch import nn
 
 from quacamfm.configs.model import TOKEN_MODES, ModelConfig
 
+from .correlation import CellCorrelation
 from .patch_tokens import (
     ContextEncoder,
     PatchGrid,
@@ -176,6 +183,9 @@ class FrameTokenTransformer(nn.Module):
         if self.tokens == "context":  # patch-token context added to the frame token
             self.context = ContextEncoder(feat_dim, cfg)
             self.num_patches = self.context.num_patches
+        self.correlation = (
+            CellCorrelation(feat_dim, cfg) if getattr(cfg, "correlation", False) else None
+        )
         self.pose_embed = (
             nn.Sequential(nn.Linear(pose_dim, d), nn.GELU(), nn.Linear(d, d)) if pose_dim else None
         )
@@ -228,7 +238,8 @@ class FrameTokenTransformer(nn.Module):
         With ``cfg.tokens="patch"``: the patch tokens ``(B, N, P, d_model)``,
         ``Linear(LayerNorm(z_ij)) + pos_j + [i = 0] ref`` (module docstring). With
         ``cfg.tokens="context"``: ``(B, N, d_model)``, the frame-mode tokens plus the output of
-        the patch-token context encoder (which runs here, once).
+        the patch-token context encoder (which runs here, once). With ``cfg.correlation``: plus
+        the cell-correlation embedding (``models/correlation.py``), also once.
 
         It depends on the image features only, so callers that evaluate the network at many
         poses / times for the same images (time repeats in training, the steps and hypotheses
@@ -248,6 +259,8 @@ class FrameTokenTransformer(nn.Module):
         tok = self.feat_proj(x)
         if self.tokens == "context":
             tok = tok + self.context(feats)
+        if self.correlation is not None:
+            tok = tok + self.correlation(feats)
         return tok
 
     def _patch_forward(self, tok: torch.Tensor, cam: torch.Tensor) -> torch.Tensor:
