@@ -158,3 +158,13 @@ ev21() {
 wait
 PYTHONPATH=src python benchmarks/generalisation.py report out/gen_abl21/{QuacamFM,Lerp,PoseReg,Diffusion} \
   --out docs/generalisation/claims_v21
+# 9. the comparison lever (docs/generalisation/correlation.md): Deform16k's recipe, data and steps
+#    with the cell-correlation embedding on (model.correlation=true), alone with two threads
+OMP_NUM_THREADS=2 quacamfm train --preset cpu_proc --data data/synth_deform --out runs/v21_corr \
+  --set feature_cache_dir=data/feature_cache_deform --set data.n_range=[3,12] \
+  --set model.correlation=true
+OMP_NUM_THREADS=1 ev Corr16k quacamfm:runs/v21_corr
+python benchmarks/generalisation_paired.py out/gen_abl/Corr16k out/gen_abl/Deform16k \
+  --out docs/generalisation/paired_corr16k_deform16k.md
+python benchmarks/generalisation_paired.py out/gen_abl/Corr16k out/gen_abl/Old \
+  --out docs/generalisation/paired_corr16k_old.md
