@@ -54,3 +54,45 @@ def random_targets(B: int, N: int, seed: int = 0):
     R = quat_to_rotmat(q / q.norm(dim=-1, keepdim=True))
     R, t = to_reference_frame(R, torch.randn(B, N, 3, generator=g), ref=0)
     return R.float(), t.float()
+
+
+def assert_equivariant_to_frames_1_to_n(net: FrameTokenTransformer, B: int = 2, N: int = 5):
+    """``net`` (float64, eval) gives the permuted outputs for frames 1..N-1 permuted."""
+    feats, pose, t = net_inputs(net, B, N, dtype=torch.float64)
+    perm = torch.tensor([0, *torch.randperm(N - 1, generator=torch.Generator().manual_seed(1))
+                         .add(1).tolist()])
+    assert perm.tolist() != list(range(N))
+    with torch.no_grad():
+        out = net(feats, pose, t)
+        outp = net(feats[:, perm], None if pose is None else pose[:, perm], t)
+    for name in out:
+        torch.testing.assert_close(outp[name], out[name][:, perm], atol=1e-10, rtol=1e-8)
+
+
+def forward_calls(monkeypatch, cls: type) -> list[tuple[int, ...]]:
+    """Patch ``cls.forward`` to record the shape of its first argument on every call; the list
+    of those shapes, filled as calls happen."""
+    calls: list[tuple[int, ...]] = []
+    orig = cls.forward
+
+    def counted(self, z, *args, **kwargs):
+        calls.append(tuple(z.shape))
+        return orig(self, z, *args, **kwargs)
+
+    monkeypatch.setattr(cls, "forward", counted)
+    return calls
+
+
+def sample_then_loss(model, calls: list, B: int = 2, N: int = 3) -> tuple[list, list]:
+    """The calls recorded (:func:`forward_calls`) during one sampling of 4 hypotheses in 3 steps
+    and during one training loss, on random features of ``B`` samples of ``N`` frames."""
+    feats, _, _ = net_inputs(model.net, B, N)
+    s = model.sample(feats, 4, torch.Generator().manual_seed(0), steps=3)
+    assert s.R_cam_from_world.shape == (B, 4, N, 3, 3)
+    assert torch.isfinite(s.t_cam_from_world).all()
+    in_sampling = list(calls)
+    calls.clear()
+    R, tr = random_targets(B, N)
+    model.compute_loss({"features": feats, "R_cam_from_world": R, "t_cam_from_world": tr},
+                       torch.Generator().manual_seed(0))
+    return in_sampling, list(calls)

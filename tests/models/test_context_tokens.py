@@ -8,7 +8,18 @@ from __future__ import annotations
 import pytest
 import torch
 from tiny_run import untrained_run
-from token_trunks import METHODS, D, G, net_inputs, random_targets, trunk_cfg, trunk_model
+from token_trunks import (
+    METHODS,
+    D,
+    G,
+    assert_equivariant_to_frames_1_to_n,
+    forward_calls,
+    net_inputs,
+    random_targets,
+    sample_then_loss,
+    trunk_cfg,
+    trunk_model,
+)
 from toy_scene import CHANNELS, GRID, toy_loss_drop
 
 from quacamfm.configs.model import ModelConfig, field_help
@@ -125,14 +136,7 @@ def test_frame_tokens_are_the_frame_token_plus_the_context(pool, P):
 @pytest.mark.parametrize("method", ["quacamfm", "posereg"])
 @pytest.mark.parametrize("pool", [0, 2])
 def test_equivariant_to_permutations_of_frames_1_to_n(method, pool):
-    net = ctx_model(method, patch_pool=pool).net.double().eval()
-    feats, pose, t = net_inputs(net, 2, 5, dtype=torch.float64)
-    perm = torch.tensor([0, 3, 1, 4, 2])
-    with torch.no_grad():
-        out = net(feats, pose, t)
-        outp = net(feats[:, perm], None if pose is None else pose[:, perm], t)
-    for name in out:
-        torch.testing.assert_close(outp[name], out[name][:, perm], atol=1e-10, rtol=1e-8)
+    assert_equivariant_to_frames_1_to_n(ctx_model(method, patch_pool=pool).net.double().eval())
 
 
 @pytest.mark.parametrize("method", ["quacamfm", "posereg"])
@@ -197,24 +201,10 @@ def test_context_tokens_reused_over_repeats_and_hypotheses(method):
 
 @pytest.mark.parametrize("method", ["quacamfm", "diffusion"])
 def test_sampling_runs_the_context_encoder_once(method, monkeypatch):
-    m = ctx_model(method).eval()
-    calls = []
-    orig = ContextEncoder.forward
-
-    def counted(self, z):
-        calls.append(tuple(z.shape))
-        return orig(self, z)
-
-    monkeypatch.setattr(ContextEncoder, "forward", counted)
-    feats, _, _ = net_inputs(m.net, 2, 3)
-    s = m.sample(feats, 4, torch.Generator().manual_seed(0), steps=3)
-    assert s.R_cam_from_world.shape == (2, 4, 3, 3, 3) and torch.isfinite(s.t_cam_from_world).all()
-    assert calls == [(2, 3, D)]  # once for the batch, not per step or hypothesis
-    calls.clear()
-    R, tr = random_targets(2, 3)
-    m.compute_loss({"features": feats, "R_cam_from_world": R, "t_cam_from_world": tr},
-                   torch.Generator().manual_seed(0))
-    assert calls == [(2, 3, D)]  # once, not per time repeat
+    calls = forward_calls(monkeypatch, ContextEncoder)
+    in_sampling, in_loss = sample_then_loss(ctx_model(method).eval(), calls)
+    assert in_sampling == [(2, 3, D)]  # once for the batch, not per step or hypothesis
+    assert in_loss == [(2, 3, D)]  # once, not per time repeat
 
 
 def test_context_trunk_under_bf16_autocast():

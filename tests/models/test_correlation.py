@@ -10,7 +10,18 @@ from __future__ import annotations
 import pytest
 import torch
 from tiny_run import untrained_run
-from token_trunks import METHODS, C, D, G, net_inputs, random_targets, trunk_model
+from token_trunks import (
+    METHODS,
+    C,
+    D,
+    G,
+    assert_equivariant_to_frames_1_to_n,
+    forward_calls,
+    net_inputs,
+    random_targets,
+    sample_then_loss,
+    trunk_model,
+)
 
 from quacamfm.configs.model import ModelConfig, field_help
 from quacamfm.methods import CATALOG, load_checkpoint
@@ -155,14 +166,7 @@ def test_shapes_gradients_and_sampling(method, tokens):
 
 @pytest.mark.parametrize("method", ["quacamfm", "posereg"])
 def test_equivariant_to_permutations_of_frames_1_to_n(method):
-    net = corr_model(method).net.double().eval()
-    feats, pose, t = net_inputs(net, 2, 5, dtype=torch.float64)
-    perm = torch.tensor([0, 3, 1, 4, 2])
-    with torch.no_grad():
-        out = net(feats, pose, t)
-        outp = net(feats[:, perm], None if pose is None else pose[:, perm], t)
-    for name in out:
-        torch.testing.assert_close(outp[name], out[name][:, perm], atol=1e-10, rtol=1e-8)
+    assert_equivariant_to_frames_1_to_n(corr_model(method).net.double().eval())
 
 
 def test_frame_0_is_the_reference_and_frames_see_each_other():
@@ -186,23 +190,10 @@ def test_frame_0_is_the_reference_and_frames_see_each_other():
 
 
 def test_computed_once_per_sample(monkeypatch):
-    m = corr_model("quacamfm").eval()
-    calls = []
-    orig = CellCorrelation.forward
-
-    def counted(self, z):
-        calls.append(tuple(z.shape))
-        return orig(self, z)
-
-    monkeypatch.setattr(CellCorrelation, "forward", counted)
-    feats, _, _ = net_inputs(m.net, 2, 3)
-    m.sample(feats, 4, torch.Generator().manual_seed(0), steps=3)
-    assert calls == [(2, 3, D)]
-    calls.clear()
-    R, tr = random_targets(2, 3)
-    m.compute_loss({"features": feats, "R_cam_from_world": R, "t_cam_from_world": tr},
-                   torch.Generator().manual_seed(0))
-    assert calls == [(2, 3, D)]  # not per time repeat
+    calls = forward_calls(monkeypatch, CellCorrelation)
+    in_sampling, in_loss = sample_then_loss(corr_model("quacamfm").eval(), calls)
+    assert in_sampling == [(2, 3, D)]  # once for the batch, not per step or hypothesis
+    assert in_loss == [(2, 3, D)]  # not per time repeat
 
 
 def test_under_bf16_autocast():

@@ -9,7 +9,17 @@ import pytest
 import torch
 import torch.nn.functional as F
 from tiny_run import untrained_run
-from token_trunks import METHODS, C, D, G, net_inputs, random_targets, trunk_cfg, trunk_model
+from token_trunks import (
+    METHODS,
+    C,
+    D,
+    G,
+    assert_equivariant_to_frames_1_to_n,
+    net_inputs,
+    random_targets,
+    trunk_cfg,
+    trunk_model,
+)
 from toy_scene import CHANNELS, GRID, toy_loss_drop
 
 from quacamfm.app.assets import default_checkpoint
@@ -120,14 +130,7 @@ def test_patch_pool_gives_the_block_means_of_the_cells(pool, P):
 
 @pytest.mark.parametrize("method", ["quacamfm", "posereg"])
 def test_equivariant_to_permutations_of_frames_1_to_n(method):
-    net = patch_model(method, patch_pool=2).net.double().eval()
-    feats, pose, t = net_inputs(net, 2, 5, dtype=torch.float64)
-    perm = torch.tensor([0, 3, 1, 4, 2])
-    with torch.no_grad():
-        out = net(feats, pose, t)
-        outp = net(feats[:, perm], None if pose is None else pose[:, perm], t)
-    for name in out:
-        torch.testing.assert_close(outp[name], out[name][:, perm], atol=1e-10, rtol=1e-8)
+    assert_equivariant_to_frames_1_to_n(patch_model(method, patch_pool=2).net.double().eval())
 
 
 @pytest.mark.parametrize("method", ["quacamfm", "posereg"])

@@ -65,15 +65,7 @@ class CellCorrelation(nn.Module):
 
     def __init__(self, feat_dim: int, cfg: ModelConfig) -> None:
         super().__init__()
-        g = int(cfg.feature_grid)
-        if g < 2:
-            raise ValueError(f"correlation=True needs feature_grid >= 2, got {g}")
-        if feat_dim % (g * g):
-            raise ValueError(
-                f"correlation=True needs a feature of C * g * g values (C channels on the "
-                f"{g} x {g} grid): feat_dim {feat_dim} is not divisible by g*g = {g * g}"
-            )
-        self.grid = PatchGrid(grid=g, pool=g, channels=feat_dim // (g * g))
+        self.grid = PatchGrid.from_config(feat_dim, cfg, "correlation=True", full=True)
         n_in = self.grid.num_patches ** 2
         self.ref_mlp = _mlp(n_in, cfg.d_model)
         self.pair_mlp = _mlp(n_in, cfg.d_model)

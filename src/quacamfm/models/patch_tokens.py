@@ -71,18 +71,20 @@ class PatchGrid:
         return self.pool * self.pool
 
     @classmethod
-    def from_config(cls, feat_dim: int, cfg: ModelConfig, mode: str) -> PatchGrid:
+    def from_config(cls, feat_dim: int, cfg: ModelConfig, user: str,
+                    full: bool = False) -> PatchGrid:
         """Validated grid of ``cfg.feature_grid`` / ``cfg.patch_pool`` for a feature of size
-        ``feat_dim`` (``mode`` names the token mode in the errors)."""
+        ``feat_dim`` (``user``, e.g. ``"tokens='patch'"``, names the setting in the errors);
+        ``full=True``: all ``g x g`` cells, whatever ``patch_pool`` says."""
         g = int(cfg.feature_grid)
         if g < 2:
-            raise ValueError(f"tokens={mode!r} needs feature_grid >= 2, got {g}")
+            raise ValueError(f"{user} needs feature_grid >= 2, got {g}")
         if feat_dim % (g * g):
             raise ValueError(
-                f"tokens={mode!r} needs a feature of C * g * g values (C channels on the "
+                f"{user} needs a feature of C * g * g values (C channels on the "
                 f"{g} x {g} grid): feat_dim {feat_dim} is not divisible by g*g = {g * g}"
             )
-        k = int(getattr(cfg, "patch_pool", 0)) or g
+        k = g if full else (int(getattr(cfg, "patch_pool", 0)) or g)
         if g % k:
             raise ValueError(f"patch_pool ({k}) must divide feature_grid ({g})")
         return cls(grid=g, pool=k, channels=feat_dim // (g * g))
@@ -141,7 +143,7 @@ class ContextEncoder(nn.Module):
         if n_layers < 2:
             raise ValueError(f"tokens='context' needs context_layers >= 2, got {n_layers}")
         d = cfg.d_model
-        self.patches = PatchGrid.from_config(feat_dim, cfg, "context")
+        self.patches = PatchGrid.from_config(feat_dim, cfg, "tokens='context'")
         init_patch_embedding(self, self.patches, d)
         self.summary_embed = nn.Parameter(0.02 * torch.randn(d))
         self.blocks = nn.ModuleList(encoder_layer(cfg) for _ in range(n_layers))

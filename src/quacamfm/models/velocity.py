@@ -207,7 +207,7 @@ class FrameTokenTransformer(nn.Module):
         )
 
     def _init_patch_tokens(self, feat_dim: int, cfg: ModelConfig) -> None:
-        self.patches = PatchGrid.from_config(feat_dim, cfg, "patch")
+        self.patches = PatchGrid.from_config(feat_dim, cfg, "tokens='patch'")
         if cfg.num_layers < 2:
             raise ValueError(f"tokens='patch' needs num_layers >= 2, got {cfg.num_layers}")
         self.grid, self.patch_grid = self.patches.grid, self.patches.pool
