@@ -112,7 +112,7 @@ done
 #    and the Frame16k recipe (preset cpu_proc) on it, alone on the machine with two threads
 quacamfm synth data/synth_deform --preset proc_deform --seed 1 --workers 2
 OMP_NUM_THREADS=2 quacamfm train --preset cpu_proc --data data/synth_deform --out runs/v21_frame \
-  --set feature_cache_dir=data/feature_cache_deform
+  --set feature_cache_dir=data/feature_cache_deform --set data.n_range=[3,12]
 OMP_NUM_THREADS=1 ev Deform16k quacamfm:runs/v21_frame
 PYTHONPATH=src python benchmarks/generalisation.py report out/gen_abl/{Context,Diffusion,Frame,Lerp,New,Old,PoseReg,Random,V1data,Finetune,Context1700,Frame16k,Ctx7500,Deform16k} \
   --out docs/generalisation
@@ -168,3 +168,9 @@ python benchmarks/generalisation_paired.py out/gen_abl/Corr16k out/gen_abl/Defor
   --out docs/generalisation/paired_corr16k_deform16k.md
 python benchmarks/generalisation_paired.py out/gen_abl/Corr16k out/gen_abl/Old \
   --out docs/generalisation/paired_corr16k_old.md
+PYTHONPATH=src python benchmarks/generalisation.py report out/gen_abl/{Context,Diffusion,Frame,Lerp,New,Old,PoseReg,Random,V1data,Finetune,Context1700,Frame16k,Ctx7500,Deform16k,Corr16k} \
+  --out docs/generalisation
+OMP_NUM_THREADS=1 QUACAMFM_DATA=data/synth_deform PYTHONPATH=src \
+  python benchmarks/diagnostics/train_eval.py runs/v21_corr data/feature_cache_deform
+quacamfm eval --method Corr16k=quacamfm:runs/v21_corr --data synthetic:data/synth_deform:seen \
+  --frames 10 --max-sequences 25 --protocol posediffusion --no-plots --out out/gen_abl_v21test/Corr16k

@@ -171,22 +171,29 @@ def test_equivariant_to_permutations_of_frames_1_to_n(method):
 
 def test_frame_0_is_the_reference_and_frames_see_each_other():
     net = corr_model("posereg").net.double().eval()
+    cc = net.correlation
     feats, _, _ = net_inputs(net, 1, 4, dtype=torch.float64)
+    g = torch.Generator().manual_seed(5)
+
+    def changed(frame: int) -> torch.Tensor:
+        f = feats.clone()
+        f[0, frame] += torch.randn(D, generator=g, dtype=torch.float64)
+        return f
+
     swap = torch.tensor([2, 1, 0, 3])
     with torch.no_grad():
-        emb = net.correlation(feats)
-        assert (net.correlation(feats[:, swap]) - emb[:, swap]).abs().amax() > 1e-3
-        feats2 = feats.clone()
-        feats2[0, 3] += torch.randn(D, generator=torch.Generator().manual_seed(5),
-                                    dtype=torch.float64)  # frame 3 only
-        emb2 = net.correlation(feats2)
-    # frame 1's token moves with frame 3 (pair term) and with frame 0 (reference term)
-    assert (emb2[0, 1] - emb[0, 1]).abs().amax() > 1e-4
-    # frame 3's own feature changes only its correlations, not its plain frame token's input
-    # to frames 1 and 2: the plain frame trunk keeps every frame's token to its own feature
-    plain = trunk_model("frame", "posereg").net.double().eval()
-    with torch.no_grad():
-        assert torch.equal(plain.frame_tokens(feats)[0, 1], plain.frame_tokens(feats2)[0, 1])
+        emb = cc(feats)
+        # not merely the swapped embedding: the new frame 0 is the reference
+        assert (cc(feats[:, swap]) - emb[:, swap]).abs().amax() > 1e-3
+        # frame 1's embedding moves with frame 3 (pair term) ...
+        assert (cc(changed(3))[0, 1] - emb[0, 1]).abs().amax() > 1e-4
+        # ... and, with the pair term switched off, with frame 0 (reference term) but not with
+        # frame 3
+        cc.pair_mlp[2].weight.zero_()
+        cc.pair_mlp[2].bias.zero_()
+        emb = cc(feats)
+        assert (cc(changed(0))[0, 1] - emb[0, 1]).abs().amax() > 1e-4
+        torch.testing.assert_close(cc(changed(3))[0, 1], emb[0, 1])
 
 
 def test_computed_once_per_sample(monkeypatch):
@@ -196,7 +203,19 @@ def test_computed_once_per_sample(monkeypatch):
     assert in_loss == [(2, 3, D)]  # not per time repeat
 
 
-def test_under_bf16_autocast():
+def test_under_bf16_autocast(monkeypatch):
+    """The cosines stay float32 under bf16 autocast (only the MLPs and the trunk are lowered)."""
+    import quacamfm.models.correlation as corr_mod
+
+    seen = []
+    orig = corr_mod.cell_correlation
+
+    def spy(cells, *args, **kwargs):
+        out = orig(cells, *args, **kwargs)
+        seen.append(out.dtype)
+        return out
+
+    monkeypatch.setattr(corr_mod, "cell_correlation", spy)
     m = corr_model("quacamfm", feature_standardize=True)
     net = m.net
     feats, pose, t = net_inputs(net, 2, 4)
@@ -204,15 +223,26 @@ def test_under_bf16_autocast():
         ref = net(feats, pose, t)
     with torch.autocast("cpu", dtype=torch.bfloat16):
         out = net(feats, pose, t)
+    assert seen == [torch.float32, torch.float32]
     for k in ref:
         assert out[k].dtype == torch.float32
-        torch.testing.assert_close(out[k], ref[k], atol=0.1, rtol=0.1)
+        torch.testing.assert_close(out[k], ref[k], atol=0.05, rtol=0.05)
 
 
 def test_models_without_it_are_unchanged():
-    """correlation=False registers nothing and draws nothing: a seeded model's parameters are
-    those of the same config before the field existed."""
-    plain = trunk_model("frame", "quacamfm", 0, D)
+    """correlation=False never builds the module, so it registers nothing and draws no random
+    numbers: a seeded model's parameters are those of the same config before the field
+    existed."""
+    import quacamfm.models.velocity as velocity
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("CellCorrelation built with correlation=False")
+
+    with pytest.MonkeyPatch.context() as mp:  # never built, so it draws nothing
+        mp.setattr(velocity, "CellCorrelation", refuse)
+        plain = trunk_model("frame", "quacamfm", 0, D)
+        trunk_model("context", "quacamfm", 0, D)
+        trunk_model("patch", "quacamfm", 0, D)
     assert plain.net.correlation is None
     assert not any("correlation" in k for k in plain.state_dict())
     with_it = corr_model("quacamfm", 0)

@@ -9,9 +9,12 @@ gives every frame token that comparison directly, from the same cached feature:
   standardised by the trunk when it standardises;
 * ``u_ip`` is cell p of frame i, centred over its channels and scaled to unit length;
 * the correlation of frames i and j is the ``P x P`` matrix of cosines ``c_ij[p, q] = <u_ip,
-  u_jq>`` (``P = g^2``), flattened row-major to ``P^2`` values in ``[-1, 1]``; it does not
-  change when a frame's cells are all scaled, and it is the same whatever the cells look like
-  as long as they correspond, which is what a renderer or a photo cannot change;
+  u_jq>`` (``P = g^2``), flattened row-major to ``P^2`` values in ``[-1, 1]``, computed at
+  float32 or above even under autocast. It is unchanged by a gain and an offset per cell and by
+  a rotation of the channel space common to all cells that keeps the all-ones direction (so
+  that it commutes with the centring); when the cells of a frame move, its entries move with
+  them. So it carries how the cells of two frames correspond more than what they look like,
+  though a change of appearance outside those transformations does change it;
 * the embedding added to frame i's token is
 
       ``RefMLP(c_i0) + mean_{j != i} PairMLP(c_ij)``
@@ -72,7 +75,11 @@ class CellCorrelation(nn.Module):
 
     def forward(self, z: torch.Tensor) -> torch.Tensor:
         wdt = self.ref_mlp[0].weight.dtype
-        corr = cell_correlation(self.grid.cells(z).to(torch.promote_types(z.dtype, wdt)))
+        # the cosines at (at least) float32 even inside an autocast region (bf16 would be off by
+        # ~1e-3); autocast lowers only the MLPs' matrix products
+        with torch.autocast(device_type=z.device.type, enabled=False):
+            cells = self.grid.cells(z)
+            corr = cell_correlation(cells.to(torch.promote_types(cells.dtype, torch.float32)))
         corr = corr.to(wdt)  # (B, N, N, P^2)
         N = corr.shape[1]
         out = self.ref_mlp(corr[:, :, 0])  # (B, N, d): frame i against the reference frame
