@@ -174,3 +174,18 @@ OMP_NUM_THREADS=1 QUACAMFM_DATA=data/synth_deform PYTHONPATH=src \
   python benchmarks/diagnostics/train_eval.py runs/v21_corr data/feature_cache_deform
 quacamfm eval --method Corr16k=quacamfm:runs/v21_corr --data synthetic:data/synth_deform:seen \
   --frames 10 --max-sequences 25 --protocol posediffusion --no-plots --out out/gen_abl_v21test/Corr16k
+# 10. the rest of the training budget (docs/generalisation/deform.md, Deform24k): Deform16k's
+#     command with 24,000 steps, alone with two threads
+OMP_NUM_THREADS=2 quacamfm train --preset cpu_proc --data data/synth_deform --out runs/v21_frame24k \
+  --set feature_cache_dir=data/feature_cache_deform --set data.n_range=[3,12] --steps 24000
+OMP_NUM_THREADS=1 ev Deform24k quacamfm:runs/v21_frame24k
+PYTHONPATH=src python benchmarks/generalisation.py report out/gen_abl/{Context,Diffusion,Frame,Lerp,New,Old,PoseReg,Random,V1data,Finetune,Context1700,Frame16k,Ctx7500,Deform16k,Corr16k,Deform24k} \
+  --out docs/generalisation
+python benchmarks/generalisation_paired.py out/gen_abl/Deform24k out/gen_abl/Deform16k \
+  --out docs/generalisation/paired_deform24k_deform16k.md
+python benchmarks/generalisation_paired.py out/gen_abl/Deform24k out/gen_abl/Old \
+  --out docs/generalisation/paired_deform24k_old.md
+OMP_NUM_THREADS=1 QUACAMFM_DATA=data/synth_deform PYTHONPATH=src \
+  python benchmarks/diagnostics/train_eval.py runs/v21_frame24k data/feature_cache_deform
+quacamfm eval --method Deform24k=quacamfm:runs/v21_frame24k --data synthetic:data/synth_deform:seen \
+  --frames 10 --max-sequences 25 --protocol posediffusion --no-plots --out out/gen_abl_v21test/Deform24k
