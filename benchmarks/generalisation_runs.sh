@@ -189,3 +189,10 @@ OMP_NUM_THREADS=1 QUACAMFM_DATA=data/synth_deform PYTHONPATH=src \
   python benchmarks/diagnostics/train_eval.py runs/v21_frame24k data/feature_cache_deform
 quacamfm eval --method Deform24k=quacamfm:runs/v21_frame24k --data synthetic:data/synth_deform:seen \
   --frames 10 --max-sequences 25 --protocol posediffusion --no-plots --out out/gen_abl_v21test/Deform24k
+quacamfm eval --method Deform24k=quacamfm:runs/v21_frame24k --data synthetic:data/synth_proc:unseen \
+  --frames 10 --sweep steps=10,20,30,50,80 --protocol posediffusion --no-plots \
+  --out out/sweep_deform24k_steps_heldout &
+quacamfm eval --method Deform24k=quacamfm:runs/v21_frame24k --data synthetic:data/synth_proc:unseen \
+  --frames 10 --steps 10 --sweep solver=euler,heun --protocol posediffusion --no-plots \
+  --out out/sweep_deform24k_solver10_heldout &
+wait
