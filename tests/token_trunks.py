@@ -96,3 +96,16 @@ def sample_then_loss(model, calls: list, B: int = 2, N: int = 3) -> tuple[list, 
     model.compute_loss({"features": feats, "R_cam_from_world": R, "t_cam_from_world": tr},
                        torch.Generator().manual_seed(0))
     return in_sampling, list(calls)
+
+
+def assert_loss_reaches_every_parameter(model, feats: torch.Tensor) -> None:
+    """One training loss of ``model`` on ``feats (B, N, D)`` and random targets is finite and
+    its backward pass gives every parameter of ``model.net`` a gradient."""
+    B, N = feats.shape[:2]
+    R, tr = random_targets(B, N)
+    loss, _ = model.compute_loss({"features": feats, "R_cam_from_world": R,
+                                  "t_cam_from_world": tr}, torch.Generator().manual_seed(1))
+    loss.backward()
+    assert torch.isfinite(loss)
+    missing = [name for name, p in model.net.named_parameters() if p.grad is None]
+    assert not missing, missing

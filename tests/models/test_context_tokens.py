@@ -13,6 +13,7 @@ from token_trunks import (
     D,
     G,
     assert_equivariant_to_frames_1_to_n,
+    assert_loss_reaches_every_parameter,
     forward_calls,
     net_inputs,
     random_targets,
@@ -94,13 +95,7 @@ def test_context_shapes_loss_and_sampling(method, B, N):
     for name, v in out.items():
         assert v.shape == (B, N, net.out_dims[name]) and v.dtype == torch.float32
         assert torch.isfinite(v).all()
-    R, tr = random_targets(B, N)
-    loss, _ = m.compute_loss({"features": feats, "R_cam_from_world": R,
-                              "t_cam_from_world": tr}, torch.Generator().manual_seed(1))
-    loss.backward()
-    assert torch.isfinite(loss)
-    missing = [n_ for n_, p in net.named_parameters() if p.grad is None]
-    assert not missing, missing
+    assert_loss_reaches_every_parameter(m, feats)
     s = m.sample(feats, 3, torch.Generator().manual_seed(2), steps=2)
     assert s.R_cam_from_world.shape == (B, 3, N, 3, 3) and s.t_cam_from_world.shape == (B, 3, N, 3)
     eye = torch.eye(3).expand(B, 3, 3, 3)

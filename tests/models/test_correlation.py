@@ -16,9 +16,9 @@ from token_trunks import (
     D,
     G,
     assert_equivariant_to_frames_1_to_n,
+    assert_loss_reaches_every_parameter,
     forward_calls,
     net_inputs,
-    random_targets,
     sample_then_loss,
     trunk_model,
 )
@@ -153,13 +153,7 @@ def test_shapes_gradients_and_sampling(method, tokens):
     net = m.net
     B, N = 2, 3
     feats, pose, t = net_inputs(net, B, N)
-    R, tr = random_targets(B, N)
-    loss, _ = m.compute_loss({"features": feats, "R_cam_from_world": R,
-                              "t_cam_from_world": tr}, torch.Generator().manual_seed(1))
-    loss.backward()
-    assert torch.isfinite(loss)
-    missing = [n_ for n_, p in net.named_parameters() if p.grad is None]
-    assert not missing, missing
+    assert_loss_reaches_every_parameter(m, feats)
     s = m.sample(feats, 2, torch.Generator().manual_seed(2), steps=2)
     assert s.R_cam_from_world.shape == (B, 2, N, 3, 3) and torch.isfinite(s.t_cam_from_world).all()
 
