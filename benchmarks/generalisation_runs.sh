@@ -111,34 +111,49 @@ done
 #    2,270 training-style sequences; seed 1, so no scene of it is a version 2.0 test scene)
 #    and the Frame16k recipe (preset cpu_proc) on it, alone on the machine with two threads
 quacamfm synth data/synth_deform --preset proc_deform --seed 1 --workers 2
-OMP_NUM_THREADS=2 quacamfm train --preset cpu_proc --data data/synth_deform --out runs/v21_frame \
-  --set feature_cache_dir=data/feature_cache_deform --set data.n_range=[3,12]
+# the Frame16k recipe on the version 2.1 data (its sequences have 12 frames); sections 9, 10 too
+D21="--preset cpu_proc --data data/synth_deform --set feature_cache_dir=data/feature_cache_deform \
+  --set data.n_range=[3,12]"
+OMP_NUM_THREADS=2 quacamfm train $D21 --out runs/v21_frame
 OMP_NUM_THREADS=1 ev Deform16k quacamfm:runs/v21_frame
-PYTHONPATH=src python benchmarks/generalisation.py report out/gen_abl/{Context,Diffusion,Frame,Lerp,New,Old,PoseReg,Random,V1data,Finetune,Context1700,Frame16k,Ctx7500,Deform16k} \
-  --out docs/generalisation
+# the merged table of the models in GEN (each later section adds its own)
+GEN="Context Diffusion Frame Lerp New Old PoseReg Random V1data Finetune Context1700 Frame16k Ctx7500"
+report() {
+  local dirs=() m
+  for m in $GEN; do dirs+=("out/gen_abl/$m"); done
+  PYTHONPATH=src python benchmarks/generalisation.py report "${dirs[@]}" --out docs/generalisation
+}
+GEN="$GEN Deform16k"; report
 python benchmarks/generalisation_paired.py out/gen_abl/Deform16k out/gen_abl/Frame16k \
   --out docs/generalisation/paired_deform16k_frame16k.md
 python benchmarks/generalisation_paired.py out/gen_abl/Deform16k out/gen_abl/Old \
   --out docs/generalisation/paired_deform16k_old.md
-OMP_NUM_THREADS=1 QUACAMFM_DATA=data/synth_deform PYTHONPATH=src \
-  python benchmarks/diagnostics/train_eval.py runs/v21_frame data/feature_cache_deform
-# its own version 2.1 test split (in distribution for it), against its training sequences above
-quacamfm eval --method Deform16k=quacamfm:runs/v21_frame --data synthetic:data/synth_deform:seen \
-  --frames 10 --max-sequences 25 --protocol posediffusion --no-plots --out out/gen_abl_v21test/Deform16k
-# steps and solver of Deform16k on the held-out style (side by side, one thread each)
-quacamfm eval --method Deform16k=quacamfm:runs/v21_frame --data synthetic:data/synth_proc:unseen \
-  --frames 10 --sweep steps=10,20,30,50,80 --protocol posediffusion --no-plots \
-  --out out/sweep_deform_steps_heldout &
-quacamfm eval --method Deform16k=quacamfm:runs/v21_frame --data synthetic:data/synth_proc:unseen \
-  --frames 10 --steps 10 --sweep solver=euler,heun --protocol posediffusion --no-plots \
-  --out out/sweep_deform_solver10_heldout &
-wait
+# memorisation of LABEL (run RUN): 200 of its training sequences, then its own version 2.1
+# test split (in distribution for it)
+memo() {
+  OMP_NUM_THREADS=1 QUACAMFM_DATA=data/synth_deform PYTHONPATH=src \
+    python benchmarks/diagnostics/train_eval.py $2 data/feature_cache_deform
+  quacamfm eval --method $1=quacamfm:$2 --data synthetic:data/synth_deform:seen \
+    --frames 10 --max-sequences 25 --protocol posediffusion --no-plots --out out/gen_abl_v21test/$1
+}
+# steps and solver of LABEL (run RUN) on the held-out style, side by side, one thread each, into
+# out/sweep_NAME_{steps,solver10}_heldout
+sweeps() {
+  quacamfm eval --method $1=quacamfm:$2 --data synthetic:data/synth_proc:unseen \
+    --frames 10 --sweep steps=10,20,30,50,80 --protocol posediffusion --no-plots \
+    --out out/sweep_$3_steps_heldout &
+  quacamfm eval --method $1=quacamfm:$2 --data synthetic:data/synth_proc:unseen \
+    --frames 10 --steps 10 --sweep solver=euler,heun --protocol posediffusion --no-plots \
+    --out out/sweep_$3_solver10_heldout &
+  wait
+}
+memo Deform16k runs/v21_frame
+sweeps Deform16k runs/v21_frame deform
 # 8. the paper's claims on the version 2.1 data (docs/generalisation/claims_v21.md): QuacamFM,
 #    QuacamFM-lerp, PoseReg and Diffusion, the frame trunk (preset cpu_proc) at the arm budget
 #    (2,000 steps of at most 64 images, one thread each, two at a time); scored on the version
 #    2.0 test split (seen capture types, 25 each), the held-out style (100) and the v1 renderer
-A21="--preset cpu_proc --steps 2000 --set data.images_per_batch=64 --data data/synth_deform \
-  --set feature_cache_dir=data/feature_cache_deform --set data.n_range=[3,12]"
+A21="$D21 --steps 2000 --set data.images_per_batch=64"
 OMP_NUM_THREADS=1 quacamfm train $A21 --out runs/abl21_quacamfm &
 OMP_NUM_THREADS=1 quacamfm train $A21 --out runs/abl21_lerp --rotation-path lerp &
 wait
@@ -160,39 +175,22 @@ PYTHONPATH=src python benchmarks/generalisation.py report out/gen_abl21/{QuacamF
   --out docs/generalisation/claims_v21
 # 9. the comparison lever (docs/generalisation/correlation.md): Deform16k's recipe, data and steps
 #    with the cell-correlation embedding on (model.correlation=true), alone with two threads
-OMP_NUM_THREADS=2 quacamfm train --preset cpu_proc --data data/synth_deform --out runs/v21_corr \
-  --set feature_cache_dir=data/feature_cache_deform --set data.n_range=[3,12] \
-  --set model.correlation=true
+OMP_NUM_THREADS=2 quacamfm train $D21 --out runs/v21_corr --set model.correlation=true
 OMP_NUM_THREADS=1 ev Corr16k quacamfm:runs/v21_corr
 python benchmarks/generalisation_paired.py out/gen_abl/Corr16k out/gen_abl/Deform16k \
   --out docs/generalisation/paired_corr16k_deform16k.md
 python benchmarks/generalisation_paired.py out/gen_abl/Corr16k out/gen_abl/Old \
   --out docs/generalisation/paired_corr16k_old.md
-PYTHONPATH=src python benchmarks/generalisation.py report out/gen_abl/{Context,Diffusion,Frame,Lerp,New,Old,PoseReg,Random,V1data,Finetune,Context1700,Frame16k,Ctx7500,Deform16k,Corr16k} \
-  --out docs/generalisation
-OMP_NUM_THREADS=1 QUACAMFM_DATA=data/synth_deform PYTHONPATH=src \
-  python benchmarks/diagnostics/train_eval.py runs/v21_corr data/feature_cache_deform
-quacamfm eval --method Corr16k=quacamfm:runs/v21_corr --data synthetic:data/synth_deform:seen \
-  --frames 10 --max-sequences 25 --protocol posediffusion --no-plots --out out/gen_abl_v21test/Corr16k
+GEN="$GEN Corr16k"; report
+memo Corr16k runs/v21_corr
 # 10. the rest of the training budget (docs/generalisation/deform.md, Deform24k): Deform16k's
 #     command with 24,000 steps, alone with two threads
-OMP_NUM_THREADS=2 quacamfm train --preset cpu_proc --data data/synth_deform --out runs/v21_frame24k \
-  --set feature_cache_dir=data/feature_cache_deform --set data.n_range=[3,12] --steps 24000
+OMP_NUM_THREADS=2 quacamfm train $D21 --out runs/v21_frame24k --steps 24000
 OMP_NUM_THREADS=1 ev Deform24k quacamfm:runs/v21_frame24k
-PYTHONPATH=src python benchmarks/generalisation.py report out/gen_abl/{Context,Diffusion,Frame,Lerp,New,Old,PoseReg,Random,V1data,Finetune,Context1700,Frame16k,Ctx7500,Deform16k,Corr16k,Deform24k} \
-  --out docs/generalisation
+GEN="$GEN Deform24k"; report
 python benchmarks/generalisation_paired.py out/gen_abl/Deform24k out/gen_abl/Deform16k \
   --out docs/generalisation/paired_deform24k_deform16k.md
 python benchmarks/generalisation_paired.py out/gen_abl/Deform24k out/gen_abl/Old \
   --out docs/generalisation/paired_deform24k_old.md
-OMP_NUM_THREADS=1 QUACAMFM_DATA=data/synth_deform PYTHONPATH=src \
-  python benchmarks/diagnostics/train_eval.py runs/v21_frame24k data/feature_cache_deform
-quacamfm eval --method Deform24k=quacamfm:runs/v21_frame24k --data synthetic:data/synth_deform:seen \
-  --frames 10 --max-sequences 25 --protocol posediffusion --no-plots --out out/gen_abl_v21test/Deform24k
-quacamfm eval --method Deform24k=quacamfm:runs/v21_frame24k --data synthetic:data/synth_proc:unseen \
-  --frames 10 --sweep steps=10,20,30,50,80 --protocol posediffusion --no-plots \
-  --out out/sweep_deform24k_steps_heldout &
-quacamfm eval --method Deform24k=quacamfm:runs/v21_frame24k --data synthetic:data/synth_proc:unseen \
-  --frames 10 --steps 10 --sweep solver=euler,heun --protocol posediffusion --no-plots \
-  --out out/sweep_deform24k_solver10_heldout &
-wait
+memo Deform24k runs/v21_frame24k
+sweeps Deform24k runs/v21_frame24k deform24k
