@@ -332,6 +332,22 @@ def test_proc_deform_preset_deforms_training_objects_only():
     assert counts[True] > 0.3 * (counts[True] + counts[False]) and counts[False] > 0
 
 
+def test_proc_deform_large_is_proc_deform_with_more_sequences():
+    from dataclasses import replace
+
+    small, large = get_preset("proc_deform"), get_preset("proc_deform_large")
+    assert replace(large, name="proc_deform", category_counts=small.category_counts) == small
+    ratio = {c: n / dict(small.category_counts)[c] for c, n in large.category_counts}
+    assert ratio.pop("heldout_object") == 1  # the held-out style is test-only; not scaled
+    assert set(ratio.values()) == {1.8}
+    # same generator: sequence j of a category is the same scene and cameras in both presets
+    for cat in ("proc_object", "proc_walk"):
+        a, b = make_sequence(small, 3, cat, 7), make_sequence(large, 3, cat, 7)
+        assert a.name == b.name and repr(a.scene.primitives) == repr(b.scene.primitives)
+        for f in ("R_cam_from_world", "t_cam_from_world", "focal_px", "image_hw"):
+            assert torch.equal(getattr(a.cameras, f), getattr(b.cameras, f))
+
+
 def test_version_2_0_draws_are_frozen():
     # scene and camera draws of the first sequences of the ``proc`` preset, pinned when version
     # 2.1 (deformations) was added: checked then to equal the version 2.0 generator's

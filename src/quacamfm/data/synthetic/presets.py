@@ -222,6 +222,20 @@ PRESETS: dict[str, SynthPreset] = {
         version=PROCEDURAL_DEFORM_VERSION,
         deform=0.5,
     ),
+    # version 2.1 at 1.8 x the sequences (same generator, frames per sequence and splits): the
+    # most the issue-17 data budget (generation plus feature cache, at most 60 min on the 2-core
+    # machine) allows; 4,086 training-style sequences
+    "proc_deform_large": replace(
+        _PROC,
+        name="proc_deform_large",
+        num_frames=12,
+        test_fraction=0.1,
+        val_fraction=0.05,
+        category_counts=(("proc_object", 2700), ("proc_room", 720), ("proc_forward", 216),
+                         ("proc_walk", 450), ("heldout_object", 50)),
+        version=PROCEDURAL_DEFORM_VERSION,
+        deform=0.5,
+    ),
     # the same generator at test scale (seconds)
     "proc_tiny": SynthPreset(
         name="proc_tiny",
