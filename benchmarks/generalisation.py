@@ -12,7 +12,8 @@ every method; PoseDiffusion protocol, first hypothesis, 30 Euler steps unless ``
 says otherwise). Real photo sets (``apple``: ``co3d_apple``, ``fox``) are scored on ``--draws``
 random subsets of ``--frames`` photos (``--seed`` 0..draws-1: the subset and the sampling seed),
 averaged over the draws. They are a check, never used for training or tuning. Results:
-``OUT/<set>/metrics.json`` (one eval each) and ``OUT/summary.md`` / ``OUT/summary.json``.
+``OUT/<set>/metrics.json`` (one eval each) and ``OUT/summary.md`` / ``OUT/summary.json`` (over
+every set folder in ``OUT``, also those of an earlier or parallel run into the same ``OUT``).
 A finished set is not run again. ``generalisation.py report DIR... --out OUT`` merges the
 results of earlier runs (e.g. one per method) into one table.
 """
@@ -141,29 +142,19 @@ def main() -> None:
         "re10k": (f"re10k:{Path(args.proc) / 're10k'}", None),
         "v1": (f"synthetic:{args.v1}:seen", None),
     }
-    summary: dict[str, dict] = {}
     for name in sets:
         if name in specs:
             data, mf = specs[name]
-            summary[name] = _eval(args.method, data, args.out / name, args.frames, 0, args.extra,
-                                  args.max_sequences, mf)
+            _eval(args.method, data, args.out / name, args.frames, 0, args.extra,
+                  args.max_sequences, mf)
             continue
         folder = {"apple": "co3d_apple", "fox": "fox"}[name]
-        draws = [
+        for s in range(args.draws):
             _eval(args.method, f"photos:{Path(args.real) / folder / 'images'}",
                   args.out / f"{name}_seed{s}", args.frames, s, args.extra, None, None)
-            for s in range(args.draws)
-        ]
-        summary[name] = {
-            m: {k: sum(d[m][k] for d in draws) / len(draws) for k in METRICS}
-            | {"items": len(draws)}
-            for m in draws[0]
-        }
-    args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    text = _table(summary, sets, [_label(m) for m in args.method], args.frames)
-    (args.out / "summary.md").write_text(text + "\n")
-    print(text)
+    # the summary covers every set folder in OUT, so that runs that share OUT (one per group of
+    # sets, side by side) do not overwrite each other's rows: the last to finish writes them all
+    report([args.out], args.out, args.frames)
 
 
 if __name__ == "__main__":

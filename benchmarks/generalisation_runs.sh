@@ -128,11 +128,12 @@ python benchmarks/generalisation_paired.py out/gen_abl/Deform16k out/gen_abl/Fra
   --out docs/generalisation/paired_deform16k_frame16k.md
 python benchmarks/generalisation_paired.py out/gen_abl/Deform16k out/gen_abl/Old \
   --out docs/generalisation/paired_deform16k_old.md
-# memorisation of LABEL (run RUN): 200 of its training sequences, then its own version 2.1
-# test split (in distribution for it)
+# memorisation of LABEL (run RUN; trained on DATA with feature cache CACHE, by default the
+# version 2.1 set): 200 of its training sequences, then the version 2.1 test split (seed 1; in
+# distribution for every version 2.1 model, and no training scene of any)
 memo() {
-  OMP_NUM_THREADS=1 QUACAMFM_DATA=data/synth_deform PYTHONPATH=src \
-    python benchmarks/diagnostics/train_eval.py $2 data/feature_cache_deform
+  OMP_NUM_THREADS=1 QUACAMFM_DATA=${3:-data/synth_deform} PYTHONPATH=src \
+    python benchmarks/diagnostics/train_eval.py $2 ${4:-data/feature_cache_deform}
   quacamfm eval --method $1=quacamfm:$2 --data synthetic:data/synth_deform:seen \
     --frames 10 --max-sequences 25 --protocol posediffusion --no-plots --out out/gen_abl_v21test/$1
 }
@@ -194,3 +195,17 @@ python benchmarks/generalisation_paired.py out/gen_abl/Deform24k out/gen_abl/Old
   --out docs/generalisation/paired_deform24k_old.md
 memo Deform24k runs/v21_frame24k
 sweeps Deform24k runs/v21_frame24k deform24k
+# 11. more sequences (docs/generalisation/large.md): version 2.1 at 1.8 x the sequences (preset
+#     proc_deform_large, seed 2: no scene of it is a test scene of the seed 0 or seed 1 sets), and
+#     Deform24k's command on it (its first run builds the feature cache), alone with two threads
+quacamfm synth data/synth_deform_large --preset proc_deform_large --seed 2 --workers 2
+OMP_NUM_THREADS=2 quacamfm train --preset cpu_proc --data data/synth_deform_large \
+  --set feature_cache_dir=data/feature_cache_deform_large --set data.n_range=[3,12] \
+  --out runs/v21_large24k --steps 24000
+OMP_NUM_THREADS=1 ev Large24k quacamfm:runs/v21_large24k
+GEN="$GEN Large24k"; report
+python benchmarks/generalisation_paired.py out/gen_abl/Large24k out/gen_abl/Deform24k \
+  --out docs/generalisation/paired_large24k_deform24k.md
+python benchmarks/generalisation_paired.py out/gen_abl/Large24k out/gen_abl/Old \
+  --out docs/generalisation/paired_large24k_old.md
+memo Large24k runs/v21_large24k data/synth_deform_large data/feature_cache_deform_large
