@@ -209,3 +209,4 @@ python benchmarks/generalisation_paired.py out/gen_abl/Large24k out/gen_abl/Defo
 python benchmarks/generalisation_paired.py out/gen_abl/Large24k out/gen_abl/Old \
   --out docs/generalisation/paired_large24k_old.md
 memo Large24k runs/v21_large24k data/synth_deform_large data/feature_cache_deform_large
+sweeps Large24k runs/v21_large24k large24k
