@@ -29,10 +29,6 @@ from pathlib import Path
 METRICS = ("RRA@15", "RTA@15", "AUC@30")
 
 
-def _label(spec: str) -> str:
-    return spec.split("=", 1)[0] if "=" in spec.split(":", 1)[0] else spec
-
-
 def _eval(methods: list[str], data: str, out: Path, frames: int, seed: int, extra: list[str],
           max_sequences: int | None, min_frames: int | None) -> dict[str, dict[str, float]]:
     if not (out / "metrics.json").is_file():

@@ -210,3 +210,10 @@ python benchmarks/generalisation_paired.py out/gen_abl/Large24k out/gen_abl/Old 
   --out docs/generalisation/paired_large24k_old.md
 memo Large24k runs/v21_large24k data/synth_deform_large data/feature_cache_deform_large
 sweeps Large24k runs/v21_large24k large24k
+# Large24k against Deform24k item by item on the version 2.1 test split (memo's output, viewed
+# as a set folder `v21test` for the paired script)
+for m in Large24k Deform24k; do
+  mkdir -p out/paired_v21test/$m && ln -sfn "$PWD/out/gen_abl_v21test/$m" out/paired_v21test/$m/v21test
+done
+python benchmarks/generalisation_paired.py out/paired_v21test/Large24k out/paired_v21test/Deform24k \
+  --sets v21test --out docs/generalisation/paired_large24k_deform24k_v21test.md

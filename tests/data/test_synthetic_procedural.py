@@ -337,6 +337,7 @@ def test_proc_deform_large_is_proc_deform_with_more_sequences():
 
     small, large = get_preset("proc_deform"), get_preset("proc_deform_large")
     assert replace(large, name="proc_deform", category_counts=small.category_counts) == small
+    assert [c for c, _ in large.category_counts] == [c for c, _ in small.category_counts]
     ratio = {c: n / dict(small.category_counts)[c] for c, n in large.category_counts}
     assert ratio.pop("heldout_object") == 1  # the held-out style is test-only; not scaled
     assert set(ratio.values()) == {1.8}

@@ -222,9 +222,9 @@ PRESETS: dict[str, SynthPreset] = {
         version=PROCEDURAL_DEFORM_VERSION,
         deform=0.5,
     ),
-    # version 2.1 at 1.8 x the sequences (same generator, frames per sequence and splits): the
-    # most the issue-17 data budget (generation plus feature cache, at most 60 min on the 2-core
-    # machine) allows; 4,086 training-style sequences
+    # version 2.1 at 1.8 x the sequences (same generator, frames per sequence and splits), chosen
+    # with margin for the issue-17 data budget (generation plus feature cache at most 60 min on
+    # the 2-core machine; measured 45.5 min); 4,086 training-style sequences
     "proc_deform_large": replace(
         _PROC,
         name="proc_deform_large",
