@@ -175,6 +175,21 @@ _PROC = SynthPreset(
     version=PROCEDURAL_VERSION,
 )
 
+# version 2.1: the version 2.0 generator plus random affine deformations (shear, stretch) of
+# every training object, and more, shorter sequences against memorisation (12 frames, 2,270
+# training-style sequences against 1,500 of 24; same capture types and held-out style)
+_PROC_DEFORM = replace(
+    _PROC,
+    name="proc_deform",
+    num_frames=12,
+    test_fraction=0.1,
+    val_fraction=0.05,
+    category_counts=(("proc_object", 1500), ("proc_room", 400), ("proc_forward", 120),
+                     ("proc_walk", 250), ("heldout_object", 50)),
+    version=PROCEDURAL_DEFORM_VERSION,
+    deform=0.5,
+)
+
 
 PRESETS: dict[str, SynthPreset] = {
     # for tests: seconds. Fewer than 50 frames per sequence (CO3D filters drop < 50 frames).
@@ -208,33 +223,15 @@ PRESETS: dict[str, SynthPreset] = {
         sequences_per_unseen=75,
     ),
     "proc": _PROC,
-    # version 2.1: the version 2.0 generator plus random affine deformations (shear, stretch)
-    # of every training object, and more, shorter sequences against memorisation (12 frames,
-    # 2,270 training-style sequences against 1,500 of 24; same capture types and held-out style)
-    "proc_deform": replace(
-        _PROC,
-        name="proc_deform",
-        num_frames=12,
-        test_fraction=0.1,
-        val_fraction=0.05,
-        category_counts=(("proc_object", 1500), ("proc_room", 400), ("proc_forward", 120),
-                         ("proc_walk", 250), ("heldout_object", 50)),
-        version=PROCEDURAL_DEFORM_VERSION,
-        deform=0.5,
-    ),
+    "proc_deform": _PROC_DEFORM,
     # version 2.1 at 1.8 x the sequences (same generator, frames per sequence and splits), chosen
     # with margin for the issue-17 data budget (generation plus feature cache at most 60 min on
     # the 2-core machine; measured 45.5 min); 4,086 training-style sequences
     "proc_deform_large": replace(
-        _PROC,
+        _PROC_DEFORM,
         name="proc_deform_large",
-        num_frames=12,
-        test_fraction=0.1,
-        val_fraction=0.05,
         category_counts=(("proc_object", 2700), ("proc_room", 720), ("proc_forward", 216),
                          ("proc_walk", 450), ("heldout_object", 50)),
-        version=PROCEDURAL_DEFORM_VERSION,
-        deform=0.5,
     ),
     # the same generator at test scale (seconds)
     "proc_tiny": SynthPreset(
