@@ -87,10 +87,17 @@ OMP_NUM_THREADS=1 ev Frame16k quacamfm:runs/v2_frame
 OMP_NUM_THREADS=1 ev Ctx7500 quacamfm:runs/v2_ctx
 PYTHONPATH=src python benchmarks/generalisation.py report out/gen_abl/{Context,Diffusion,Frame,Lerp,New,Old,PoseReg,Random,V1data,Finetune,Context1700,Frame16k,Ctx7500} \
   --out docs/generalisation
-python benchmarks/generalisation_paired.py out/gen_abl/Frame16k out/gen_abl/Old \
-  --out docs/generalisation/paired_frame16k_old.md
-python benchmarks/generalisation_paired.py out/gen_abl/Frame16k out/gen_abl/Ctx7500 \
-  --out docs/generalisation/paired_frame16k_ctx7500.md
+# item by item (benchmarks/generalisation_paired.py): model A against each model B, into
+# docs/generalisation/paired_a_b.md (labels lower-cased)
+paired() {
+  local a=$1 b
+  shift
+  for b in "$@"; do
+    python benchmarks/generalisation_paired.py out/gen_abl/$a out/gen_abl/$b \
+      --out "docs/generalisation/paired_${a,,}_${b,,}.md"
+  done
+}
+paired Frame16k Old Ctx7500
 # memorisation: 200 training sequences from the cached features, against the test split above
 for R in v2_main v2_ctx v2_frame; do
   OMP_NUM_THREADS=1 QUACAMFM_DATA=data/synth_proc PYTHONPATH=src \
@@ -124,10 +131,7 @@ report() {
   PYTHONPATH=src python benchmarks/generalisation.py report "${dirs[@]}" --out docs/generalisation
 }
 GEN="$GEN Deform16k"; report
-python benchmarks/generalisation_paired.py out/gen_abl/Deform16k out/gen_abl/Frame16k \
-  --out docs/generalisation/paired_deform16k_frame16k.md
-python benchmarks/generalisation_paired.py out/gen_abl/Deform16k out/gen_abl/Old \
-  --out docs/generalisation/paired_deform16k_old.md
+paired Deform16k Frame16k Old
 # memorisation of LABEL (run RUN; trained on DATA with feature cache CACHE, by default the
 # version 2.1 set): 200 of its training sequences, then the version 2.1 test split (seed 1; in
 # distribution for every version 2.1 model, and no training scene of any)
@@ -178,10 +182,7 @@ PYTHONPATH=src python benchmarks/generalisation.py report out/gen_abl21/{QuacamF
 #    with the cell-correlation embedding on (model.correlation=true), alone with two threads
 OMP_NUM_THREADS=2 quacamfm train $D21 --out runs/v21_corr --set model.correlation=true
 OMP_NUM_THREADS=1 ev Corr16k quacamfm:runs/v21_corr
-python benchmarks/generalisation_paired.py out/gen_abl/Corr16k out/gen_abl/Deform16k \
-  --out docs/generalisation/paired_corr16k_deform16k.md
-python benchmarks/generalisation_paired.py out/gen_abl/Corr16k out/gen_abl/Old \
-  --out docs/generalisation/paired_corr16k_old.md
+paired Corr16k Deform16k Old
 GEN="$GEN Corr16k"; report
 memo Corr16k runs/v21_corr
 # 10. the rest of the training budget (docs/generalisation/deform.md, Deform24k): Deform16k's
@@ -189,10 +190,7 @@ memo Corr16k runs/v21_corr
 OMP_NUM_THREADS=2 quacamfm train $D21 --out runs/v21_frame24k --steps 24000
 OMP_NUM_THREADS=1 ev Deform24k quacamfm:runs/v21_frame24k
 GEN="$GEN Deform24k"; report
-python benchmarks/generalisation_paired.py out/gen_abl/Deform24k out/gen_abl/Deform16k \
-  --out docs/generalisation/paired_deform24k_deform16k.md
-python benchmarks/generalisation_paired.py out/gen_abl/Deform24k out/gen_abl/Old \
-  --out docs/generalisation/paired_deform24k_old.md
+paired Deform24k Deform16k Old
 memo Deform24k runs/v21_frame24k
 sweeps Deform24k runs/v21_frame24k deform24k
 # 11. more sequences (docs/generalisation/large.md): version 2.1 at 1.8 x the sequences (preset
@@ -204,10 +202,7 @@ OMP_NUM_THREADS=2 quacamfm train --preset cpu_proc --data data/synth_deform_larg
   --out runs/v21_large24k --steps 24000
 OMP_NUM_THREADS=1 ev Large24k quacamfm:runs/v21_large24k
 GEN="$GEN Large24k"; report
-python benchmarks/generalisation_paired.py out/gen_abl/Large24k out/gen_abl/Deform24k \
-  --out docs/generalisation/paired_large24k_deform24k.md
-python benchmarks/generalisation_paired.py out/gen_abl/Large24k out/gen_abl/Old \
-  --out docs/generalisation/paired_large24k_old.md
+paired Large24k Deform24k Old
 memo Large24k runs/v21_large24k data/synth_deform_large data/feature_cache_deform_large
 sweeps Large24k runs/v21_large24k large24k
 # Large24k against Deform24k item by item on the version 2.1 test split (memo's output, viewed
