@@ -212,3 +212,31 @@ for m in Large24k Deform24k; do
 done
 python benchmarks/generalisation_paired.py out/paired_v21test/Large24k out/paired_v21test/Deform24k \
   --sets v21test --out docs/generalisation/paired_large24k_deform24k_v21test.md
+# 12. the backbone lever (docs/generalisation/xfeat.md): Deform16k's command with XFeat's
+#     matching descriptors (backbone xfeat: 64 channels, the same 4 x 4 grid and scales) in place
+#     of EfficientNet-Lite0's block4 map, and Deform16k itself re-run as its control, side by side
+#     with one thread each (the data regenerated at seed 1 first; byte-identical to section 7's).
+#     Scored on the held-out style (its category alone regenerated at seed 0 is enough), the
+#     version 2.1 test split and the real photos.
+quacamfm synth data/synth_proc --preset proc --seed 0 --workers 2 --categories heldout_object
+XF="--preset cpu_proc --data data/synth_deform --set data.n_range=[3,12] --set model.backbone=xfeat \
+  --set model.backbone_layer=null --set feature_cache_dir=data/feature_cache_deform_xfeat"
+OMP_NUM_THREADS=1 quacamfm train $XF --out runs/v21_xfeat &
+OMP_NUM_THREADS=1 quacamfm train $D21 --out runs/v21_frame &
+wait
+evx() {
+  PYTHONPATH=src python benchmarks/generalisation.py --out out/gen_x/$1 --method "$1=$2" \
+    --sets heldout,apple,fox --max-sequences 100
+}
+(OMP_NUM_THREADS=1 evx XFeat16k quacamfm:runs/v21_xfeat; memo XFeat16k runs/v21_xfeat \
+  data/synth_deform data/feature_cache_deform_xfeat) &
+(OMP_NUM_THREADS=1 evx Deform16k quacamfm:runs/v21_frame; memo Deform16k runs/v21_frame) &
+wait
+OMP_NUM_THREADS=1 evx Old quacamfm:src/quacamfm/assets/quacamfm_cpu.pt
+PYTHONPATH=src python benchmarks/generalisation.py report out/gen_x/{Old,Deform16k,XFeat16k} \
+  --out docs/generalisation/xfeat
+for m in XFeat16k Deform16k; do
+  ln -sfn "$PWD/out/gen_abl_v21test/$m" out/gen_x/$m/v21test
+done
+python benchmarks/generalisation_paired.py out/gen_x/XFeat16k out/gen_x/Deform16k \
+  --sets heldout,v21test --out docs/generalisation/paired_xfeat16k_deform16k.md
