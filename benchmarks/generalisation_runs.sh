@@ -240,3 +240,6 @@ for m in XFeat16k Deform16k; do
 done
 python benchmarks/generalisation_paired.py out/gen_x/XFeat16k out/gen_x/Deform16k \
   --sets heldout,v21test --out docs/generalisation/paired_xfeat16k_deform16k.md
+# the real photos described against the training capture types (docs/generalisation/xfeat.md)
+QUACAMFM_DATA=data/synth_deform PYTHONPATH=src python benchmarks/diagnostics/viewpoint_spread.py \
+  /work/shared/data/real/co3d_apple /work/shared/data/real/fox
