@@ -215,7 +215,7 @@ python benchmarks/generalisation_paired.py out/paired_v21test/Large24k out/paire
 # 12. the backbone lever (docs/generalisation/xfeat.md): Deform16k's command with XFeat's
 #     matching descriptors (backbone xfeat: 64 channels, the same 4 x 4 grid and scales) in place
 #     of EfficientNet-Lite0's block4 map, and Deform16k itself re-run as its control, side by side
-#     with one thread each (the data regenerated at seed 1 first; byte-identical to section 7's).
+#     with one thread each (the data regenerated from section 7's command first: 363 MB, as then).
 #     Scored on the held-out style (its category alone regenerated at seed 0 is enough), the
 #     version 2.1 test split and the real photos.
 quacamfm synth data/synth_proc --preset proc --seed 0 --workers 2 --categories heldout_object
@@ -240,6 +240,8 @@ for m in XFeat16k Deform16k; do
 done
 python benchmarks/generalisation_paired.py out/gen_x/XFeat16k out/gen_x/Deform16k \
   --sets heldout,v21test --out docs/generalisation/paired_xfeat16k_deform16k.md
+python benchmarks/generalisation_paired.py out/gen_x/XFeat16k out/gen_x/Old \
+  --sets heldout --out docs/generalisation/paired_xfeat16k_old.md
 # the real photos described against the training capture types (docs/generalisation/xfeat.md)
 QUACAMFM_DATA=data/synth_deform PYTHONPATH=src python benchmarks/diagnostics/viewpoint_spread.py \
   /work/shared/data/real/co3d_apple /work/shared/data/real/fox
