@@ -7,7 +7,8 @@ real photo sets against the training capture types of a synthetic set.
 For each source, 200 seeded draws of 10 frames (for a synthetic category: a random training
 sequence per draw, 10 of its frames; for a photo folder: 10 of its photos, the benchmark's
 draws being of this kind): the pairwise relative rotation angles of the ground-truth cameras
-(median and 90th percentile over all pairs of all draws, degrees), and the horizontal field of
+(median and 90th percentile over all pairs of all draws, degrees), the extent of each draw
+(its widest pair; 10th / 50th / 90th percentiles over the draws), and the horizontal field of
 view of the centre-square crop the model sees (median, and 10th / 90th percentiles over the
 draws, degrees). Nothing is trained or tuned on
 the photos; this only describes them.
@@ -45,8 +46,11 @@ def fov_deg(focal_px: torch.Tensor, size: float) -> float:
 
 def describe(name: str, angles: list[np.ndarray], fovs: list[float]) -> dict:
     a = np.concatenate(angles)
+    widest = np.array([x.max() for x in angles])  # the widest pair of each draw: its extent
     row = {"source": name, "pairs": int(a.size), "median_deg": round(float(np.median(a)), 1),
            "p90_deg": round(float(np.percentile(a, 90)), 1),
+           "extent_p10_p50_p90_deg": [round(float(np.percentile(widest, q)), 1)
+                                      for q in (10, 50, 90)],
            "fov_deg": round(float(np.median(fovs)), 1),
            "fov_p10_p90_deg": [round(float(np.percentile(fovs, q)), 1) for q in (10, 90)]}
     print(json.dumps(row))
