@@ -245,3 +245,16 @@ python benchmarks/generalisation_paired.py out/gen_x/XFeat16k out/gen_x/Old \
 # the real photos described against the training capture types (docs/generalisation/xfeat.md)
 QUACAMFM_DATA=data/synth_deform PYTHONPATH=src python benchmarks/diagnostics/viewpoint_spread.py \
   /work/shared/data/real/co3d_apple /work/shared/data/real/fox
+# XFeat16k with an 8 x 8 grid of XFeat cells (4,096-D per frame) instead of 4 x 4, alone with two
+# threads (its own feature cache)
+XF8="--preset cpu_proc --data data/synth_deform --set data.n_range=[3,12] --set model.backbone=xfeat \
+  --set model.backbone_layer=null --set model.feature_grid=8 \
+  --set feature_cache_dir=data/feature_cache_deform_xfeat8"
+OMP_NUM_THREADS=2 quacamfm train $XF8 --out runs/v21_xfeat8
+OMP_NUM_THREADS=1 evx XFeat8x8 quacamfm:runs/v21_xfeat8
+memo XFeat8x8 runs/v21_xfeat8 data/synth_deform data/feature_cache_deform_xfeat8
+ln -sfn "$PWD/out/gen_abl_v21test/XFeat8x8" out/gen_x/XFeat8x8/v21test
+python benchmarks/generalisation_paired.py out/gen_x/XFeat8x8 out/gen_x/Deform16k \
+  --sets heldout,v21test --out docs/generalisation/paired_xfeat8x8_deform16k.md
+PYTHONPATH=src python benchmarks/generalisation.py report out/gen_x/{Old,Deform16k,XFeat16k,XFeat8x8} \
+  --out docs/generalisation/xfeat
