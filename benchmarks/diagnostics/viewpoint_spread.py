@@ -26,18 +26,16 @@ import torch
 
 from quacamfm.data.co3d import Co3dDataset
 from quacamfm.data.photos import PhotoFolder
+from quacamfm.evaluation.metrics import pair_indices, rotation_angle_deg
 
 DATA = os.environ.get("QUACAMFM_DATA", "data/synth_deform")
 DRAWS, FRAMES = 200, 10
 
 
 def pair_angles(R: torch.Tensor) -> np.ndarray:
-    """Relative rotation angles (degrees) of every pair of the (N, 3, 3) rotations."""
-    rel = R[:, None].transpose(-1, -2) @ R[None]
-    tr = rel.diagonal(dim1=-2, dim2=-1).sum(-1)
-    ang = torch.rad2deg(torch.arccos(((tr - 1) / 2).clamp(-1, 1)))
-    i, j = torch.triu_indices(len(R), len(R), 1)
-    return ang[i, j].double().numpy()
+    """Relative rotation angles (degrees) of every unordered pair of the (N, 3, 3) rotations."""
+    i, j = pair_indices(len(R))
+    return rotation_angle_deg(R[j] @ R[i].transpose(-1, -2)).double().numpy()
 
 
 def fov_deg(focal_px: torch.Tensor, size: float) -> float:
