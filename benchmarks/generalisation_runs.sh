@@ -207,9 +207,14 @@ memo Large24k runs/v21_large24k data/synth_deform_large data/feature_cache_defor
 sweeps Large24k runs/v21_large24k large24k
 # Large24k against Deform24k item by item on the version 2.1 test split (memo's output, viewed
 # as a set folder `v21test` for the paired script)
-for m in Large24k Deform24k; do
-  mkdir -p out/paired_v21test/$m && ln -sfn "$PWD/out/gen_abl_v21test/$m" out/paired_v21test/$m/v21test
-done
+# link_v21test ROOT LABEL...: ROOT/LABEL/v21test -> memo's output for LABEL
+link_v21test() {
+  local root=$1 m; shift
+  for m in "$@"; do
+    mkdir -p "$root/$m" && ln -sfn "$PWD/out/gen_abl_v21test/$m" "$root/$m/v21test"
+  done
+}
+link_v21test out/paired_v21test Large24k Deform24k
 python benchmarks/generalisation_paired.py out/paired_v21test/Large24k out/paired_v21test/Deform24k \
   --sets v21test --out docs/generalisation/paired_large24k_deform24k_v21test.md
 # 12. the backbone lever (docs/generalisation/xfeat.md): Deform16k's command with XFeat's
@@ -219,8 +224,9 @@ python benchmarks/generalisation_paired.py out/paired_v21test/Large24k out/paire
 #     Scored on the held-out style (its category alone regenerated at seed 0 is enough), the
 #     version 2.1 test split and the real photos.
 quacamfm synth data/synth_proc --preset proc --seed 0 --workers 2 --categories heldout_object
-XF="--preset cpu_proc --data data/synth_deform --set data.n_range=[3,12] --set model.backbone=xfeat \
-  --set model.backbone_layer=null --set feature_cache_dir=data/feature_cache_deform_xfeat"
+# (a later --set of a key overrides an earlier one: D21's feature cache is replaced)
+XF="$D21 --set model.backbone=xfeat --set model.backbone_layer=null \
+  --set feature_cache_dir=data/feature_cache_deform_xfeat"
 OMP_NUM_THREADS=1 quacamfm train $XF --out runs/v21_xfeat &
 OMP_NUM_THREADS=1 quacamfm train $D21 --out runs/v21_frame &
 wait
@@ -235,9 +241,7 @@ wait
 OMP_NUM_THREADS=1 evx Old quacamfm:src/quacamfm/assets/quacamfm_cpu.pt
 PYTHONPATH=src python benchmarks/generalisation.py report out/gen_x/{Old,Deform16k,XFeat16k} \
   --out docs/generalisation/xfeat
-for m in XFeat16k Deform16k; do
-  ln -sfn "$PWD/out/gen_abl_v21test/$m" out/gen_x/$m/v21test
-done
+link_v21test out/gen_x XFeat16k Deform16k
 python benchmarks/generalisation_paired.py out/gen_x/XFeat16k out/gen_x/Deform16k \
   --sets heldout,v21test --out docs/generalisation/paired_xfeat16k_deform16k.md
 python benchmarks/generalisation_paired.py out/gen_x/XFeat16k out/gen_x/Old \
@@ -247,13 +251,11 @@ QUACAMFM_DATA=data/synth_deform PYTHONPATH=src python benchmarks/diagnostics/vie
   /work/shared/data/real/co3d_apple /work/shared/data/real/fox
 # XFeat16k with an 8 x 8 grid of XFeat cells (4,096-D per frame) instead of 4 x 4, alone with two
 # threads (its own feature cache)
-XF8="--preset cpu_proc --data data/synth_deform --set data.n_range=[3,12] --set model.backbone=xfeat \
-  --set model.backbone_layer=null --set model.feature_grid=8 \
-  --set feature_cache_dir=data/feature_cache_deform_xfeat8"
+XF8="$XF --set model.feature_grid=8 --set feature_cache_dir=data/feature_cache_deform_xfeat8"
 OMP_NUM_THREADS=2 quacamfm train $XF8 --out runs/v21_xfeat8
 OMP_NUM_THREADS=1 evx XFeat8x8 quacamfm:runs/v21_xfeat8
 memo XFeat8x8 runs/v21_xfeat8 data/synth_deform data/feature_cache_deform_xfeat8
-ln -sfn "$PWD/out/gen_abl_v21test/XFeat8x8" out/gen_x/XFeat8x8/v21test
+link_v21test out/gen_x XFeat8x8
 python benchmarks/generalisation_paired.py out/gen_x/XFeat8x8 out/gen_x/Deform16k \
   --sets heldout,v21test --out docs/generalisation/paired_xfeat8x8_deform16k.md
 PYTHONPATH=src python benchmarks/generalisation.py report out/gen_x/{Old,Deform16k,XFeat16k,XFeat8x8} \
