@@ -260,3 +260,29 @@ python benchmarks/generalisation_paired.py out/gen_x/XFeat8x8 out/gen_x/Deform16
   --sets heldout,v21test --out docs/generalisation/paired_xfeat8x8_deform16k.md
 PYTHONPATH=src python benchmarks/generalisation.py report out/gen_x/{Old,Deform16k,XFeat16k,XFeat8x8} \
   --out docs/generalisation/xfeat
+# 13. the capture lever (docs/generalisation/arc.md): version 2.2 (preset proc_arc) is version
+#     2.1 with the object orbits on arcs from a tenth of a turn to a full turn and lenses down
+#     to 23 degrees across the shorter side; at the same seed its scenes, textures and
+#     photometry are version 2.1's, and every capture type but the object orbits is version
+#     2.1's draw for draw. Deform16k's command on it (its first run builds the feature cache),
+#     alone with two threads; compared with the Deform16k re-run of section 12 as control
+quacamfm synth data/synth_arc --preset proc_arc --seed 1 --workers 2
+ARC="$D21 --data data/synth_arc --set feature_cache_dir=data/feature_cache_arc"
+OMP_NUM_THREADS=2 quacamfm train $ARC --out runs/v22_arc
+OMP_NUM_THREADS=1 evx Arc16k quacamfm:runs/v22_arc
+memo Arc16k runs/v22_arc data/synth_arc data/feature_cache_arc
+# both models on the version 2.2 test split (its object orbits are partial arcs and narrower
+# lenses more often), as a set folder `v22test`
+for m in Arc16k=runs/v22_arc Deform16k=runs/v21_frame; do
+  quacamfm eval --method ${m%%=*}=quacamfm:${m#*=} --data synthetic:data/synth_arc:seen \
+    --frames 10 --max-sequences 25 --protocol posediffusion --no-plots \
+    --out out/gen_x/${m%%=*}/v22test
+done
+link_v21test out/gen_x Arc16k
+python benchmarks/generalisation_paired.py out/gen_x/Arc16k out/gen_x/Deform16k \
+  --sets heldout,v21test,v22test --out docs/generalisation/paired_arc16k_deform16k.md
+PYTHONPATH=src python benchmarks/generalisation.py report \
+  out/gen_x/{Old,Deform16k,XFeat16k,XFeat8x8,Arc16k} --out docs/generalisation/arc
+# the new training captures described as in section 12
+QUACAMFM_DATA=data/synth_arc PYTHONPATH=src python benchmarks/diagnostics/viewpoint_spread.py \
+  /work/shared/data/real/co3d_apple /work/shared/data/real/fox

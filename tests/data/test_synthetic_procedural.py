@@ -369,3 +369,83 @@ def test_version_2_0_draws_are_frozen():
 
 def _mat(M) -> tuple:
     return tuple(tuple(float(x) for x in row) for row in np.asarray(M))
+
+
+def test_version_2_1_draws_are_frozen():
+    # scenes (with their deformations) and cameras of the first sequences of ``proc_deform``
+    # (seed 1, the seed of the recorded runs), pinned when version 2.2 (object capture ranges)
+    # was added: checked then to equal the version 2.1 generator's
+    import hashlib
+
+    p, h = get_preset("proc_deform"), hashlib.sha256()
+    for cat in PROCEDURAL_CATEGORIES:
+        for j in range(3):
+            s = make_sequence(p, 1, cat, j)
+            for q in s.scene.primitives:
+                h.update(repr((q.kind, [round(x, 9) for x in q.center],
+                               [round(x, 9) for x in q.size], q.deform)).encode())
+            for f in ("R_cam_from_world", "t_cam_from_world", "focal_px"):
+                h.update(repr([round(float(x), 9)
+                               for x in getattr(s.cameras, f).flatten()]).encode())
+            h.update(s.name.encode())
+    assert h.hexdigest() == "168447e53a1ce0a8ac2ff8cfaed988951468cd240742a7e4a350481f965996d9"
+
+
+def test_proc_arc_is_proc_deform_with_wider_object_captures():
+    from dataclasses import replace
+
+    arc, deform = get_preset("proc_arc"), get_preset("proc_deform")
+    assert arc.version == "2.2" and deform.version == "2.1"
+    assert replace(arc, name="proc_deform", version="2.1", object_focal_ndc_range=(),
+                   object_sweep_turns_range=()) == deform
+    d = arc.to_dict()
+    assert d["object_focal_ndc_range"] == (1.1, 5.0) and d["object_sweep_turns_range"] == (0.1, 1.0)
+    assert "object_focal_ndc_range" not in deform.to_dict()  # version 2.1 metadata unchanged
+    focal, turns = [], []
+    for j in range(40):
+        a, b = make_sequence(arc, 1, "proc_object", j), make_sequence(deform, 1, "proc_object", j)
+        # the same object, textures, size and photometry; only the orbit differs
+        assert a.name == b.name and repr(a.scene) == repr(b.scene)
+        assert tuple(a.cameras.image_hw[0].tolist()) == tuple(b.cameras.image_hw[0].tolist())
+        assert a.info["photometric"] == b.info["photometric"]
+        assert not torch.equal(a.cameras.R_cam_from_world, b.cameras.R_cam_from_world)
+        focal.append(a.info["focal_ndc"])
+        turns.append(a.info["sweep_turns"])
+        assert 1.1 <= focal[-1] <= 5.0 and 0.1 <= turns[-1] <= 1.0
+        assert 1.1 <= b.info["focal_ndc"] <= 3.2 and 0.25 <= b.info["sweep_turns"] <= 1.0
+        H, W = a.cameras.image_hw[0].tolist()
+        assert torch.allclose(a.cameras.focal_px[0], torch.tensor([focal[-1] * min(H, W) / 2] * 2,
+                                                                  dtype=torch.float64))
+    # the widened parts of the ranges are drawn
+    assert max(focal) > 3.2 and min(turns) < 0.25
+    # every other capture type, the held-out style included, is version 2.1's draw for draw
+    for cat in ("proc_room", "proc_forward", "proc_walk", "heldout_object"):
+        for j in range(2):
+            a, b = make_sequence(arc, 1, cat, j), make_sequence(deform, 1, cat, j)
+            assert repr(a.scene) == repr(b.scene)
+            for f in ("R_cam_from_world", "t_cam_from_world", "focal_px"):
+                assert torch.equal(getattr(a.cameras, f), getattr(b.cameras, f))
+
+
+def test_object_capture_range_validation():
+    for name in ("object_focal_ndc_range", "object_sweep_turns_range"):
+        for bad in ((2.0, 1.0), (0.0, 1.0), (1.0,), (-1.0, 0.5), (True, 1.0)):
+            with pytest.raises(ValueError, match=name):
+                get_preset("proc_deform", **{name: bad})
+        with pytest.raises(ValueError, match=name):
+            get_preset("tiny", **{name: (0.5, 0.9)})  # a version 1.0 preset has no proc_object
+    with pytest.raises(ValueError, match="object_sweep_turns_range"):
+        get_preset("proc_deform", object_sweep_turns_range=(0.5, 1.5))  # more than a turn
+    p = get_preset("proc_tiny", object_focal_ndc_range=[4.0, 4.0])
+    assert p.object_capture() == {"object_focal_ndc_range": (4.0, 4.0)}
+    s = make_sequence(p, 0, "proc_object", 0)
+    assert s.info["focal_ndc"] == 4.0
+
+
+def test_synth_cli_offers_every_preset():
+    from quacamfm.cli.main import build_parser
+    from quacamfm.data.synthetic import PRESETS
+
+    sub = next(a for a in build_parser()._actions if a.__class__.__name__ == "_SubParsersAction")
+    preset = next(a for a in sub.choices["synth"]._actions if a.dest == "preset")
+    assert sorted(preset.choices) == sorted(PRESETS)

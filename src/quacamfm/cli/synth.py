@@ -15,14 +15,16 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     )
     p.add_argument("out", metavar="OUT", help="dataset root to create (must be absent or empty)")
     p.add_argument("--preset", default="tiny",
-                   choices=["tiny", "small", "default", "proc", "proc_deform", "proc_deform_large",
-                            "proc_tiny"],
+                   choices=["tiny", "small", "default", "proc", "proc_deform", "proc_arc",
+                            "proc_deform_large", "proc_tiny"],
                    help="frozen preset (default: tiny). tiny / small / default: version 1.0, "
                    "14 fixed object categories; proc: version 2.0, a new procedural object or "
                    "scene per sequence (object orbits, rooms, forward-facing, walk-throughs also "
                    "written as RealEstate10K) plus a held-out renderer style (the unseen "
                    "split); proc_deform: version 2.1, proc plus random affine deformations of "
-                   "the objects, 12 frames, more sequences; proc_deform_large: proc_deform "
+                   "the objects, 12 frames, more sequences; proc_arc: version 2.2, proc_deform "
+                   "with object orbits on partial arcs and through narrower lenses; "
+                   "proc_deform_large: proc_deform "
                    "with 1.8 x the sequences; proc_tiny: proc at test scale")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.add_argument("--workers", type=int, default=1, help="rendering processes (default 1)")

@@ -129,7 +129,7 @@ def make_sequence(preset: SynthPreset, seed: int, category: str, index: int) -> 
         if preset.image_hw_choices:
             hw = tuple(preset.image_hw_choices[int(rng.integers(len(preset.image_hw_choices)))])
         scene, cams, info = procedural_sequence(category, rng, preset.num_frames, hw,
-                                                preset.deform)
+                                                preset.deform, **preset.object_capture())
         if preset.photometric:
             info["photometric"] = _photometric_params(rng, preset)
         name = f"{ci + 1:03d}_{int(index):05d}_{code:05d}"

@@ -12,7 +12,8 @@ from dataclasses import asdict, dataclass, fields, replace
 from .procedural import HELDOUT_CAPTURES, PROCEDURAL_CATEGORIES, TRAIN_CAPTURES
 from .shapes import ALL_CATEGORIES, SEEN_CATEGORIES, UNSEEN_CATEGORIES
 
-__all__ = ["SYNTH_VERSION", "PROCEDURAL_VERSION", "PROCEDURAL_DEFORM_VERSION", "SYNTH_KINDS",
+__all__ = ["SYNTH_VERSION", "PROCEDURAL_VERSION", "PROCEDURAL_DEFORM_VERSION",
+           "PROCEDURAL_ARC_VERSION", "SYNTH_KINDS",
            "SynthPreset", "PRESETS",
            "get_preset"]
 
@@ -21,6 +22,8 @@ SYNTH_VERSION = "1.0"
 PROCEDURAL_VERSION = "2.0"
 #: version 2.1 of the procedural generator: version 2.0 plus random affine deformations
 PROCEDURAL_DEFORM_VERSION = "2.1"
+#: version 2.2: version 2.1 with object orbits on partial arcs and through narrower lenses
+PROCEDURAL_ARC_VERSION = "2.2"
 #: generator kinds: the 14 fixed categories of version 1.0, or procedural scenes (2.0)
 SYNTH_KINDS = ("categories", "procedural")
 
@@ -56,6 +59,12 @@ class SynthPreset:
         deform: strength of the random affine deformations (shear, stretch) of the training
             styles' objects, per primitive and per object (procedural version 2.1; 0: none,
             which reproduces version 2.0 draw for draw).
+        object_focal_ndc_range, object_sweep_turns_range: ``(lo, hi)`` of the ``proc_object``
+            orbits' focal length (NDC, shorter image side) and fraction of a turn (procedural
+            version 2.2; empty: the capture's own version 2.0 ranges,
+            :data:`~quacamfm.data.synthetic.procedural.OBJECT_FOCAL_NDC_RANGE` and
+            :data:`~quacamfm.data.synthetic.procedural.OBJECT_SWEEP_TURNS_RANGE`). The held-out
+            style keeps its version 2.0 ranges.
     """
 
     name: str
@@ -84,6 +93,8 @@ class SynthPreset:
     jpeg_quality_range: tuple[int, int] = (55, 95)
     unseen_test_only: bool = False
     deform: float = 0.0
+    object_focal_ndc_range: tuple = ()
+    object_sweep_turns_range: tuple = ()
 
     def __post_init__(self) -> None:
         if self.kind not in SYNTH_KINDS:
@@ -124,6 +135,16 @@ class SynthPreset:
                              "a 'categories' preset)")
         if not 1 <= self.jpeg_quality <= 100:
             raise ValueError(f"SynthPreset.jpeg_quality={self.jpeg_quality} must be in [1, 100]")
+        for name, top in (("object_focal_ndc_range", float("inf")),
+                          ("object_sweep_turns_range", 1.0)):
+            r = getattr(self, name)
+            if not r:
+                continue
+            ok = self.kind == "procedural" and len(r) == 2 and all(
+                isinstance(x, (int, float)) and not isinstance(x, bool) for x in r)
+            if not (ok and 0.0 < r[0] <= r[1] <= top):
+                raise ValueError(f"SynthPreset.{name}={r!r} must be empty or (lo, hi) with "
+                                 f"0 < lo <= hi <= {top} (a 'procedural' preset only)")
 
     @property
     def categories(self) -> tuple[str, ...]:
@@ -137,6 +158,12 @@ class SynthPreset:
             self.sequences_per_unseen
         )
 
+    def object_capture(self) -> dict:
+        """The ``proc_object`` range arguments of
+        :func:`~quacamfm.data.synthetic.procedural.procedural_sequence` this preset sets."""
+        return {k: tuple(getattr(self, k)) for k in
+                ("object_focal_ndc_range", "object_sweep_turns_range") if getattr(self, k)}
+
     def to_dict(self) -> dict:
         """All fields; a version 1.0 (``"categories"``) preset leaves out the fields added with
         version 2.0, so its ``synth_meta.json`` stays byte-identical to earlier releases."""
@@ -146,6 +173,9 @@ class SynthPreset:
                 d.pop(k)
         if self.deform == 0.0:  # version 2.0 metadata stays byte-identical
             d.pop("deform")
+        for k in ("object_focal_ndc_range", "object_sweep_turns_range"):
+            if not d[k]:  # so does version 2.1's
+                d.pop(k)
         return d
 
 
@@ -190,6 +220,21 @@ _PROC_DEFORM = replace(
     deform=0.5,
 )
 
+# version 2.2: version 2.1 with the object orbits' capture widened towards how people photograph
+# an object by hand: from a short arc in front of it (a tenth of a turn, 36 degrees) to a full
+# walk-around, instead of a quarter turn at least; and lenses from wide (84 degrees across the
+# shorter side) to a phone's 2x-3x zoom or a stabilised video crop (f = 5.0 NDC, 23 degrees),
+# instead of 35 degrees at the narrowest. Same seeds give the same scenes, textures, sizes and
+# photometry as version 2.1 (only those two drawn values move); rooms, forward-facing captures,
+# walk-throughs and the held-out style are version 2.1's draw for draw.
+_PROC_ARC = replace(
+    _PROC_DEFORM,
+    name="proc_arc",
+    version=PROCEDURAL_ARC_VERSION,
+    object_focal_ndc_range=(1.1, 5.0),
+    object_sweep_turns_range=(0.1, 1.0),
+)
+
 
 PRESETS: dict[str, SynthPreset] = {
     # for tests: seconds. Fewer than 50 frames per sequence (CO3D filters drop < 50 frames).
@@ -224,6 +269,7 @@ PRESETS: dict[str, SynthPreset] = {
     ),
     "proc": _PROC,
     "proc_deform": _PROC_DEFORM,
+    "proc_arc": _PROC_ARC,
     # version 2.1 at 1.8 x the sequences (same generator, frames per sequence and splits), chosen
     # with margin for the issue-17 data budget (generation plus feature cache at most 60 min on
     # the 2-core machine; measured 45.5 min); 4,086 training-style sequences
@@ -297,6 +343,9 @@ def get_preset(preset: str | SynthPreset = "tiny", **overrides) -> SynthPreset:
     if bad:
         raise ValueError(f"unknown synthetic preset parameters {bad}; known: {sorted(known)}")
     for k in ("image_hw", "seen_categories", "unseen_categories"):
+        if k in overrides:
+            overrides[k] = tuple(overrides[k])
+    for k in ("object_focal_ndc_range", "object_sweep_turns_range"):
         if k in overrides:
             overrides[k] = tuple(overrides[k])
     for k in ("category_counts", "image_hw_choices"):

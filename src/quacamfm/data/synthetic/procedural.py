@@ -27,6 +27,9 @@ natural images and concentric rings, a pattern no training style uses; value noi
 colours is the one pattern both families share) and its own lighting
 (strongly coloured, low light from 8..25 degrees of elevation, dim coloured ambient).
 
+Version 2.1 adds random affine deformations of the training styles' objects; version 2.2 widens
+the ``proc_object`` orbits' focal and arc ranges (:func:`procedural_sequence`).
+
 World +Y is up, the floor is ``y = 0``, cameras are OpenCV ``cam_from_world``.
 """
 
@@ -63,6 +66,8 @@ __all__ = [
     "HELDOUT_CAPTURES",
     "PROCEDURAL_CATEGORIES",
     "WALK_CATEGORIES",
+    "OBJECT_FOCAL_NDC_RANGE",
+    "OBJECT_SWEEP_TURNS_RANGE",
     "procedural_sequence",
 ]
 
@@ -421,15 +426,24 @@ def _wall_objects(rng: np.random.Generator, pool: _Pool, room: _Room, keep_out: 
     return objs
 
 
-def _scene_object(rng, pool, image_hw, n, heldout, deform=0.0):
+#: the object orbits' focal range (NDC, shorter image side) and fraction of a turn, versions 2.0
+#: and 2.1 (version 2.2 widens both for the training style; the held-out style keeps these)
+OBJECT_FOCAL_NDC_RANGE: tuple[float, float] = (1.1, 3.2)
+OBJECT_SWEEP_TURNS_RANGE: tuple[float, float] = (0.25, 1.0)
+
+
+def _scene_object(rng, pool, image_hw, n, heldout, deform=0.0,
+                  focal_ndc_range=OBJECT_FOCAL_NDC_RANGE,
+                  sweep_turns_range=OBJECT_SWEEP_TURNS_RANGE):
     prims = (_normalised(_tube(rng, pool), rng.uniform(0.5, 0.9), rng.uniform(0, 2 * math.pi))
              if heldout else _object(rng, pool, rng.uniform(0.5, 0.9), deform=deform))
     env = _outdoor_env(rng, pool, heldout)
     scene = Scene("heldout_object" if heldout else "proc_object", tuple(prims), env,
                   tuple(pool.images))
     cams, info = orbit_cameras(scene.center, scene.radius, n, image_hw, rng,
-                               focal_ndc_range=(1.1, 3.2), fill_range=(0.6, 1.1),
-                               elevation_deg_range=(0.0, 60.0), sweep_turns_range=(0.25, 1.0))
+                               focal_ndc_range=focal_ndc_range, fill_range=(0.6, 1.1),
+                               elevation_deg_range=(0.0, 60.0),
+                               sweep_turns_range=sweep_turns_range)
     return scene, cams, info
 
 
@@ -517,7 +531,9 @@ def _scene_walk(rng, pool, image_hw, n, deform=0.0):
 
 
 def procedural_sequence(category: str, rng: np.random.Generator, num_frames: int,
-                        image_hw: tuple[int, int], deform: float = 0.0
+                        image_hw: tuple[int, int], deform: float = 0.0,
+                        object_focal_ndc_range: tuple[float, float] = OBJECT_FOCAL_NDC_RANGE,
+                        object_sweep_turns_range: tuple[float, float] = OBJECT_SWEEP_TURNS_RANGE,
                         ) -> tuple[Scene, Cameras, dict]:
     """Draw one procedural scene and its ``num_frames`` cameras (see the module docstring).
 
@@ -525,12 +541,18 @@ def procedural_sequence(category: str, rng: np.random.Generator, num_frames: int
     deformations of the training styles' objects (:func:`_deformed`); the held-out style's
     tubes are never deformed.
 
+    ``object_focal_ndc_range`` and ``object_sweep_turns_range`` (version 2.2): the ranges of the
+    ``proc_object`` orbits' focal length (NDC, shorter image side) and fraction of a turn. Only
+    the drawn values change with them (the same number of draws), so a sequence keeps its scene
+    and everything else; the held-out style always uses the version 2.0 ranges.
+
     Returns ``(scene, cameras (N,), info)``; everything is a function of ``rng``'s state.
     ``info["texture_sources"]`` names the origin of every image texture of the scene (in the
     order of ``scene.textures``: ``"image:<bank file>"`` or ``"pattern:<kind>"``)."""
     builders = {
         "proc_object": lambda pool: _scene_object(rng, pool, image_hw, num_frames, False,
-                                                  deform),
+                                                  deform, tuple(object_focal_ndc_range),
+                                                  tuple(object_sweep_turns_range)),
         "heldout_object": lambda pool: _scene_object(rng, pool, image_hw, num_frames, True),
         "proc_room": lambda pool: _scene_room(rng, pool, image_hw, num_frames, deform),
         "proc_forward": lambda pool: _scene_forward(rng, pool, image_hw, num_frames, deform),
