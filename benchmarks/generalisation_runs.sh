@@ -264,25 +264,45 @@ PYTHONPATH=src python benchmarks/generalisation.py report out/gen_x/{Old,Deform1
 #     2.1 with the object orbits on arcs from a tenth of a turn to a full turn and lenses down
 #     to 23 degrees across the shorter side; at the same seed its scenes, textures and
 #     photometry are version 2.1's, and every capture type but the object orbits is version
-#     2.1's draw for draw. Deform16k's command on it (its first run builds the feature cache),
-#     alone with two threads; compared with the Deform16k re-run of section 12 as control
+#     2.1's draw for draw. Deform16k's command on it (Arc16k; its first run builds the feature
+#     cache), compared with the Deform16k re-run of section 12 as its control
 quacamfm synth data/synth_arc --preset proc_arc --seed 1 --workers 2
 ARC="$D21 --data data/synth_arc --set feature_cache_dir=data/feature_cache_arc"
-OMP_NUM_THREADS=2 quacamfm train $ARC --out runs/v22_arc
-OMP_NUM_THREADS=1 evx Arc16k quacamfm:runs/v22_arc
-memo Arc16k runs/v22_arc data/synth_arc data/feature_cache_arc
-# both models on the version 2.2 test split (its object orbits are partial arcs and narrower
-# lenses more often), as a set folder `v22test`
-for m in Arc16k=runs/v22_arc Deform16k=runs/v21_frame; do
+# and XFeat16k's command on it (ArcXFeat16k), side by side with one thread each
+AXF="$ARC --set model.backbone=xfeat --set model.backbone_layer=null \
+  --set feature_cache_dir=data/feature_cache_arc_xfeat"
+OMP_NUM_THREADS=1 quacamfm train $ARC --out runs/v22_arc &
+OMP_NUM_THREADS=1 quacamfm train $AXF --out runs/v22_arc_xfeat &
+wait
+(OMP_NUM_THREADS=1 evx Arc16k quacamfm:runs/v22_arc
+ memo Arc16k runs/v22_arc data/synth_arc data/feature_cache_arc) &
+(OMP_NUM_THREADS=1 evx ArcXFeat16k quacamfm:runs/v22_arc_xfeat
+ memo ArcXFeat16k runs/v22_arc_xfeat data/synth_arc data/feature_cache_arc_xfeat) &
+wait
+# the four models on the version 2.2 test split (its object orbits are partial arcs and narrower
+# lenses more often; the other capture types are the version 2.1 test split's), as a set
+# folder `v22test`
+for m in Arc16k=runs/v22_arc Deform16k=runs/v21_frame ArcXFeat16k=runs/v22_arc_xfeat \
+  XFeat16k=runs/v21_xfeat; do
   quacamfm eval --method ${m%%=*}=quacamfm:${m#*=} --data synthetic:data/synth_arc:seen \
     --frames 10 --max-sequences 25 --protocol posediffusion --no-plots \
     --out out/gen_x/${m%%=*}/v22test
 done
-link_v21test out/gen_x Arc16k
+link_v21test out/gen_x Arc16k ArcXFeat16k
 python benchmarks/generalisation_paired.py out/gen_x/Arc16k out/gen_x/Deform16k \
   --sets heldout,v21test,v22test --out docs/generalisation/paired_arc16k_deform16k.md
+python benchmarks/generalisation_paired.py out/gen_x/ArcXFeat16k out/gen_x/XFeat16k \
+  --sets heldout,v21test,v22test --out docs/generalisation/paired_arcxfeat16k_xfeat16k.md
+python benchmarks/generalisation_paired.py out/gen_x/Arc16k out/gen_x/Old \
+  --sets heldout --out docs/generalisation/paired_arc16k_old.md
 PYTHONPATH=src python benchmarks/generalisation.py report \
-  out/gen_x/{Old,Deform16k,XFeat16k,XFeat8x8,Arc16k} --out docs/generalisation/arc
+  out/gen_x/{Old,Deform16k,XFeat16k,XFeat8x8,Arc16k,ArcXFeat16k} --out docs/generalisation/arc
+# a robustness check of the real-photo figures, not the protocol (which is seeds 0-4): 20 random
+# subsets of 10 (seeds 0-19; the first five are the protocol's) for three models
+for m in Arc16k=runs/v22_arc Deform16k=runs/v21_frame Old=src/quacamfm/assets/quacamfm_cpu.pt; do
+  OMP_NUM_THREADS=1 PYTHONPATH=src python benchmarks/generalisation.py --out out/gen_x20/${m%%=*} \
+    --method "${m%%=*}=quacamfm:${m#*=}" --sets apple,fox --draws 20
+done
 # the new training captures described as in section 12
 QUACAMFM_DATA=data/synth_arc PYTHONPATH=src python benchmarks/diagnostics/viewpoint_spread.py \
   /work/shared/data/real/co3d_apple /work/shared/data/real/fox
