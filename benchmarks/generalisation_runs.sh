@@ -306,3 +306,5 @@ done
 # the new training captures described as in section 12
 QUACAMFM_DATA=data/synth_arc PYTHONPATH=src python benchmarks/diagnostics/viewpoint_spread.py \
   /work/shared/data/real/co3d_apple /work/shared/data/real/fox
+PYTHONPATH=src python benchmarks/generalisation.py report out/gen_x20/{Old,Deform16k,Arc16k} \
+  --out docs/generalisation/arc/draws20

@@ -222,7 +222,7 @@ _PROC_DEFORM = replace(
 
 # version 2.2: version 2.1 with the object orbits' capture widened towards how people photograph
 # an object by hand: from a short arc in front of it (a tenth of a turn, 36 degrees) to a full
-# walk-around, instead of a quarter turn at least; and lenses from wide (84 degrees across the
+# walk-around, instead of a quarter turn at least; and lenses from wide (85 degrees across the
 # shorter side) to a phone's 2x-3x zoom or a stabilised video crop (f = 5.0 NDC, 23 degrees),
 # instead of 35 degrees at the narrowest. Same seeds give the same scenes, textures, sizes and
 # photometry as version 2.1 (only those two drawn values move); rooms, forward-facing captures,
