@@ -308,3 +308,13 @@ QUACAMFM_DATA=data/synth_arc PYTHONPATH=src python benchmarks/diagnostics/viewpo
   /work/shared/data/real/co3d_apple /work/shared/data/real/fox
 PYTHONPATH=src python benchmarks/generalisation.py report out/gen_x20/{Old,Deform16k,Arc16k} \
   --out docs/generalisation/arc/draws20
+# Arc16k with another training seed (--seed 1: model init, sampler and flow noise; the same data
+# and feature cache), alone with two threads: how much of its real-photo gain is the seed's
+OMP_NUM_THREADS=2 quacamfm train $ARC --out runs/v22_arc_seed1 --seed 1
+OMP_NUM_THREADS=1 evx Arc16kSeed1 quacamfm:runs/v22_arc_seed1
+OMP_NUM_THREADS=1 PYTHONPATH=src python benchmarks/generalisation.py --out out/gen_x20/Arc16kSeed1 \
+  --method "Arc16kSeed1=quacamfm:runs/v22_arc_seed1" --sets apple,fox --draws 20
+python benchmarks/generalisation_paired.py out/gen_x/Arc16kSeed1 out/gen_x/Deform16k \
+  --sets heldout --out docs/generalisation/paired_arc16kseed1_deform16k.md
+PYTHONPATH=src python benchmarks/generalisation.py report \
+  out/gen_x20/{Old,Deform16k,Arc16k,Arc16kSeed1} --out docs/generalisation/arc/draws20
