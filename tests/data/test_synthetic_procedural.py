@@ -349,22 +349,32 @@ def test_proc_deform_large_is_proc_deform_with_more_sequences():
             assert torch.equal(getattr(a.cameras, f), getattr(b.cameras, f))
 
 
+def _draws_digest(preset: str, seed: int, camera_fields: tuple[str, ...],
+                  with_deform: bool) -> str:
+    """SHA-256 of the scenes (kind, centre, size, optionally the deformation of every primitive),
+    the ``camera_fields`` of the cameras and the names of the first 3 sequences of every
+    procedural category."""
+    import hashlib
+
+    p, h = get_preset(preset), hashlib.sha256()
+    for cat in PROCEDURAL_CATEGORIES:
+        for j in range(3):
+            s = make_sequence(p, seed, cat, j)
+            for q in s.scene.primitives:
+                prim = (q.kind, [round(x, 9) for x in q.center], [round(x, 9) for x in q.size])
+                h.update(repr(prim + (q.deform,) if with_deform else prim).encode())
+            for f in camera_fields:
+                h.update(repr([round(float(x), 9)
+                               for x in getattr(s.cameras, f).flatten()]).encode())
+            h.update(s.name.encode())
+    return h.hexdigest()
+
+
 def test_version_2_0_draws_are_frozen():
     # scene and camera draws of the first sequences of the ``proc`` preset, pinned when version
     # 2.1 (deformations) was added: checked then to equal the version 2.0 generator's
-    import hashlib
-
-    p, h = get_preset("proc"), hashlib.sha256()
-    for cat in PROCEDURAL_CATEGORIES:
-        for j in range(3):
-            s = make_sequence(p, 0, cat, j)
-            for q in s.scene.primitives:
-                h.update(repr((q.kind, [round(x, 9) for x in q.center],
-                               [round(x, 9) for x in q.size])).encode())
-            h.update(repr([round(float(x), 9)
-                           for x in s.cameras.R_cam_from_world.flatten()]).encode())
-            h.update(s.name.encode())
-    assert h.hexdigest() == "9b0e06b69371aa94511383324514927803c5174d6b40615421483b31cc2ebd0f"
+    assert _draws_digest("proc", 0, ("R_cam_from_world",), with_deform=False) == (
+        "9b0e06b69371aa94511383324514927803c5174d6b40615421483b31cc2ebd0f")
 
 
 def _mat(M) -> tuple:
@@ -375,20 +385,9 @@ def test_version_2_1_draws_are_frozen():
     # scenes (with their deformations) and cameras of the first sequences of ``proc_deform``
     # (seed 1, the seed of the recorded runs), pinned when version 2.2 (object capture ranges)
     # was added: checked then to equal the version 2.1 generator's
-    import hashlib
-
-    p, h = get_preset("proc_deform"), hashlib.sha256()
-    for cat in PROCEDURAL_CATEGORIES:
-        for j in range(3):
-            s = make_sequence(p, 1, cat, j)
-            for q in s.scene.primitives:
-                h.update(repr((q.kind, [round(x, 9) for x in q.center],
-                               [round(x, 9) for x in q.size], q.deform)).encode())
-            for f in ("R_cam_from_world", "t_cam_from_world", "focal_px"):
-                h.update(repr([round(float(x), 9)
-                               for x in getattr(s.cameras, f).flatten()]).encode())
-            h.update(s.name.encode())
-    assert h.hexdigest() == "168447e53a1ce0a8ac2ff8cfaed988951468cd240742a7e4a350481f965996d9"
+    fields = ("R_cam_from_world", "t_cam_from_world", "focal_px")
+    assert _draws_digest("proc_deform", 1, fields, with_deform=True) == (
+        "168447e53a1ce0a8ac2ff8cfaed988951468cd240742a7e4a350481f965996d9")
 
 
 def test_proc_arc_is_proc_deform_with_wider_object_captures():

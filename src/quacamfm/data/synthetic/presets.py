@@ -135,8 +135,7 @@ class SynthPreset:
                              "a 'categories' preset)")
         if not 1 <= self.jpeg_quality <= 100:
             raise ValueError(f"SynthPreset.jpeg_quality={self.jpeg_quality} must be in [1, 100]")
-        for name, top in (("object_focal_ndc_range", float("inf")),
-                          ("object_sweep_turns_range", 1.0)):
+        for name, top in zip(_OBJECT_CAPTURE_FIELDS, (float("inf"), 1.0)):
             r = getattr(self, name)
             if not r:
                 continue
@@ -161,8 +160,7 @@ class SynthPreset:
     def object_capture(self) -> dict:
         """The ``proc_object`` range arguments of
         :func:`~quacamfm.data.synthetic.procedural.procedural_sequence` this preset sets."""
-        return {k: tuple(getattr(self, k)) for k in
-                ("object_focal_ndc_range", "object_sweep_turns_range") if getattr(self, k)}
+        return {k: tuple(getattr(self, k)) for k in _OBJECT_CAPTURE_FIELDS if getattr(self, k)}
 
     def to_dict(self) -> dict:
         """All fields; a version 1.0 (``"categories"``) preset leaves out the fields added with
@@ -173,12 +171,14 @@ class SynthPreset:
                 d.pop(k)
         if self.deform == 0.0:  # version 2.0 metadata stays byte-identical
             d.pop("deform")
-        for k in ("object_focal_ndc_range", "object_sweep_turns_range"):
+        for k in _OBJECT_CAPTURE_FIELDS:
             if not d[k]:  # so does version 2.1's
                 d.pop(k)
         return d
 
 
+#: the version 2.2 fields: ranges of the object orbits (focal length, fraction of a turn)
+_OBJECT_CAPTURE_FIELDS = ("object_focal_ndc_range", "object_sweep_turns_range")
 _V2_FIELDS = ("kind", "category_counts", "image_hw_choices", "photometric",
               "jpeg_quality_range", "unseen_test_only")
 
@@ -342,10 +342,7 @@ def get_preset(preset: str | SynthPreset = "tiny", **overrides) -> SynthPreset:
     bad = sorted(set(overrides) - known)
     if bad:
         raise ValueError(f"unknown synthetic preset parameters {bad}; known: {sorted(known)}")
-    for k in ("image_hw", "seen_categories", "unseen_categories"):
-        if k in overrides:
-            overrides[k] = tuple(overrides[k])
-    for k in ("object_focal_ndc_range", "object_sweep_turns_range"):
+    for k in ("image_hw", "seen_categories", "unseen_categories", *_OBJECT_CAPTURE_FIELDS):
         if k in overrides:
             overrides[k] = tuple(overrides[k])
     for k in ("category_counts", "image_hw_choices"):

@@ -551,8 +551,8 @@ def procedural_sequence(category: str, rng: np.random.Generator, num_frames: int
     order of ``scene.textures``: ``"image:<bank file>"`` or ``"pattern:<kind>"``)."""
     builders = {
         "proc_object": lambda pool: _scene_object(rng, pool, image_hw, num_frames, False,
-                                                  deform, tuple(object_focal_ndc_range),
-                                                  tuple(object_sweep_turns_range)),
+                                                  deform, object_focal_ndc_range,
+                                                  object_sweep_turns_range),
         "heldout_object": lambda pool: _scene_object(rng, pool, image_hw, num_frames, True),
         "proc_room": lambda pool: _scene_room(rng, pool, image_hw, num_frames, deform),
         "proc_forward": lambda pool: _scene_forward(rng, pool, image_hw, num_frames, deform),
