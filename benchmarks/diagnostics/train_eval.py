@@ -21,7 +21,8 @@ g = torch.Generator().manual_seed(0)
 by = defaultdict(lambda: ([], []))
 for i in sel:
     it = ds[int(i)]
-    f = fc.get(it["frame_keys"])[None]
+    f = model.batch_features({"features": fc.get(it["frame_keys"])[None],
+                              "focal_px": it["focal_px"][None], "image_hw": it["image_hw"][None]})
     with torch.no_grad():
         out = model.sample(f, 1, g, steps=30)
     r, t = pairwise_errors(out.R_cam_from_world[0, 0], out.t_cam_from_world[0, 0], it["R_cam_from_world"], it["t_cam_from_world"])

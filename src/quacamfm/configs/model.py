@@ -95,6 +95,13 @@ class ModelConfig:
         "correlations between its g x g cells and those of the reference frame and of the other "
         "frames (models/correlation.py; computed once per sample; needs feature_grid >= 2)",
     )
+    focal_input: bool = _f(
+        False,
+        "condition every frame token on its camera's focal length: an MLP of log(fx, fy) in "
+        "isotropic NDC of the crop (f_px / (min(H, W) / 2)), added to the image part of the token "
+        "(models/velocity.py). The focal lengths come from the item's intrinsics: the data's "
+        "cameras where it has them, else the photo reader's focal guess",
+    )
     # --- flow
     rotation_path: str = _f(
         "slerp", "rotation path: 'slerp' (QuacamFM, angular velocity) or 'lerp' (QuacamFM-lerp)"
@@ -137,6 +144,10 @@ class ModelConfig:
         if not 0.0 <= self.dropout < 1.0:
             raise ValueError(f"ModelConfig.dropout must be in [0, 1), got {self.dropout}")
         self._check_tokens()
+        if not isinstance(self.focal_input, bool):
+            raise ValueError(
+                f"ModelConfig.focal_input must be true or false, got {self.focal_input!r}"
+            )
         if self.method == "quacamfm-lerp":  # one identity: the QuacamFM model, lerp path
             self.method, self.rotation_path = "quacamfm", "lerp"
         if self.rotation_path not in ROTATION_PATHS:

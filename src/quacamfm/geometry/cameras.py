@@ -26,7 +26,14 @@ import torch
 
 from .quaternion import check_rotmat
 
-__all__ = ["Cameras", "FLIP_P3D", "camera_centres", "pytorch3d_to_opencv", "opencv_to_pytorch3d"]
+__all__ = [
+    "Cameras",
+    "FLIP_P3D",
+    "camera_centres",
+    "focal_px_to_ndc",
+    "pytorch3d_to_opencv",
+    "opencv_to_pytorch3d",
+]
 
 #: ``diag(-1, -1, 1)``: maps PyTorch3D camera axes to OpenCV camera axes (and back).
 FLIP_P3D = (-1.0, -1.0, 1.0)
@@ -34,6 +41,18 @@ FLIP_P3D = (-1.0, -1.0, 1.0)
 
 def _flip(like: torch.Tensor) -> torch.Tensor:
     return torch.tensor(FLIP_P3D, dtype=like.dtype, device=like.device)
+
+
+def focal_px_to_ndc(focal_px: torch.Tensor, image_hw: torch.Tensor) -> torch.Tensor:
+    """``focal_px (..., 2)`` (fx, fy) of images ``image_hw (..., 2)`` (H, W) -> the isotropic NDC
+    focal lengths ``f_px / s`` with ``s = min(H, W) / 2`` (PyTorch3D / CO3D, module docstring):
+    1.0 is a 90-degree field of view across the shorter side."""
+    focal_px = torch.as_tensor(focal_px)
+    image_hw = torch.as_tensor(image_hw, dtype=focal_px.dtype, device=focal_px.device)
+    if focal_px.shape[-1:] != (2,) or image_hw.shape[-1:] != (2,):
+        raise ValueError(f"focal_px and image_hw must end in 2, got {tuple(focal_px.shape)} and "
+                         f"{tuple(image_hw.shape)}")
+    return focal_px / (image_hw.min(dim=-1).values[..., None] / 2.0)
 
 
 def camera_centres(R_cam_from_world: torch.Tensor, t_cam_from_world: torch.Tensor) -> torch.Tensor:
@@ -198,7 +217,7 @@ class Cameras:
         return {
             "R": R,
             "T": T,
-            "focal_ndc": self.focal_px / s,
+            "focal_ndc": focal_px_to_ndc(self.focal_px, self.image_hw),
             "principal_ndc": (wh / 2.0 - self.principal_px) / s,
             "image_hw": self.image_hw,
         }

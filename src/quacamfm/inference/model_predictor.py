@@ -17,6 +17,7 @@ from quacamfm.flow import PosePrior, SolverMethod
 from quacamfm.flow.solvers import DEFAULT_SOLVER
 from quacamfm.geometry.quaternion import quat_to_rotmat
 from quacamfm.models.base import PoseModel, SampleOutput, check_num_hypotheses
+from quacamfm.models.camera_input import item_focal_ndc
 
 from .predictor import Prediction, Predictor, Timer
 
@@ -82,6 +83,17 @@ class ModelPredictor(Predictor):
         """``(1, N, 3, S, S)`` on the predictor's device."""
         return item_images(item, self.name, self.image_size).to(self.device)[None]
 
+    def encode(self, item: dict[str, Any]) -> torch.Tensor:
+        """The model's input ``(1, N, D)`` for the item: ``model.encode`` of its images, with
+        the focal lengths of its crop intrinsics for a focal-conditioned model."""
+        focal = None
+        if getattr(self.model, "focal_input", False):
+            try:
+                focal = item_focal_ndc(item)[None].to(self.device)
+            except ValueError as e:
+                raise ValueError(f"{self.name}: {e}") from None
+        return self.model.encode(self.images(item), focal)
+
     def sample(self, feats: torch.Tensor, k: int, generator: torch.Generator, record: bool,
                item: dict[str, Any]) -> tuple[SampleOutput, dict[str, Any]]:
         """``model.sample`` on the encoded item, and facts for ``Prediction.extra`` (a subclass
@@ -98,10 +110,9 @@ class ModelPredictor(Predictor):
         k = check_num_hypotheses(num_hypotheses)
         self.check_record(record)
         timer = Timer(self.device)
-        images = self.images(item)
         with timer.section("total"):
             with timer.section("backbone"):
-                feats = self.model.encode(images)
+                feats = self.encode(item)
             with timer.section("flow"):
                 out, info = self.sample(feats, k, generator, record, item)
         R = out.R_cam_from_world[0].detach().float().cpu()  # (K, N, 3, 3)
@@ -124,11 +135,10 @@ class ModelPredictor(Predictor):
         """One backbone pass on the N images and one velocity pass on ``(K, N)`` states, each
         timed in isolation."""
         k = check_num_hypotheses(num_hypotheses)
-        images = self.images(item)
         timer = Timer(self.device)
         with timer.section("backbone"):
             # per-image work done once per sample: backbone and the image part of the tokens
-            feats = self.model.encode(images)  # (1, N, D)
+            feats = self.encode(item)  # (1, N, D)
             tok = self.model.net.frame_tokens(feats)
         n = feats.shape[1]
         tok_k = tok.expand(k, *tok.shape[1:]).contiguous()  # frame or patch tokens
@@ -156,10 +166,9 @@ class TrunkModelPredictor(ModelPredictor):
                     generator: torch.Generator) -> dict[str, float]:
         """One backbone pass and one trunk pass on ``(K, N)`` inputs."""
         k = check_num_hypotheses(num_hypotheses)
-        images = self.images(item)
         timer = Timer(self.device)
         with timer.section("backbone"):  # and the per-sample trunk input, done once
-            inputs = self.model.trunk_inputs(self.model.encode(images))
+            inputs = self.model.trunk_inputs(self.encode(item))
         fk = inputs.expand(k, *inputs.shape[1:]).contiguous()
         self.model.trunk_pass(fk, generator)  # warm
         with timer.section("velocity"):

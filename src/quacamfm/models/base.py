@@ -4,7 +4,9 @@ frame of a sample and the precision policy of the geometry around the network.
 Rotations are unit quaternions in **XYZW** order; poses are ``cam_from_world`` in OpenCV axes.
 A pose model (:class:`PoseModel` subclass) provides
 
-* ``encode(images (B, N, 3, S, S)) -> feats (B, N, D_feat)`` (the frozen or trained backbone),
+* ``encode(images (B, N, 3, S, S), focal_ndc=None) -> feats (B, N, D)`` (the frozen or trained
+  backbone; ``D = D_feat``, or ``D_feat + 2`` with the frames' log focal lengths appended when
+  the model is focal-conditioned, ``cfg.focal_input``, see ``models/camera_input.py``),
 * ``compute_loss(batch, generator) -> (loss, parts)``,
 * ``sample(feats, num_hypotheses, generator, steps, solver, record) -> SampleOutput``,
 * ``predict(images, ...)`` = ``sample(encode(images), ...)``,
@@ -24,6 +26,7 @@ from quacamfm.flow.solvers import DEFAULT_SOLVER
 from quacamfm.geometry.quaternion import quat_inv, quat_mul, quat_to_rotmat
 
 from .backbones import build_backbone
+from .camera_input import FOCAL_CHANNELS, append_focal, item_focal_ndc
 
 __all__ = [
     "PoseModel",
@@ -125,6 +128,9 @@ class PoseModel(nn.Module):
         elif feat_dim is None:
             feat_dim = int(self._make_backbone("random").feat_dim)
         self.feat_dim = int(feat_dim)
+        self.focal_input = bool(getattr(cfg, "focal_input", False))
+        #: channels of ``feats`` as ``sample`` takes them: D_feat, + 2 with ``cfg.focal_input``
+        self.input_dim = self.feat_dim + (FOCAL_CHANNELS if self.focal_input else 0)
 
     def _make_backbone(self, weights: str | None) -> nn.Module:
         cfg = self.cfg
@@ -133,8 +139,15 @@ class PoseModel(nn.Module):
             trainable_blocks=cfg.backbone_trainable_blocks, **cfg.backbone_kwargs()
         )
 
-    def encode(self, images: torch.Tensor) -> torch.Tensor:
-        """``images (B, N, 3, S, S)`` float RGB in [0, 1] -> ``feats (B, N, D_feat)``."""
+    def encode(self, images: torch.Tensor, focal_ndc: torch.Tensor | None = None) -> torch.Tensor:
+        """``images (B, N, 3, S, S)`` float RGB in [0, 1] -> ``feats (B, N, D_feat)``; a
+        focal-conditioned model (``cfg.focal_input``) also needs ``focal_ndc (B, N, 2)``, the
+        crops' focal lengths in NDC, and returns ``(B, N, D_feat + 2)`` (:meth:`with_camera`).
+        Other models ignore ``focal_ndc``."""
+        return self.with_camera(self.image_features(images), focal_ndc)
+
+    def image_features(self, images: torch.Tensor) -> torch.Tensor:
+        """The backbone's features ``(B, N, D_feat)`` of ``images (B, N, 3, S, S)`` in [0, 1]."""
         if self.backbone is None:
             raise RuntimeError(
                 f"{type(self).__name__} was built with build_backbone=False; pass cached "
@@ -146,26 +159,36 @@ class PoseModel(nn.Module):
         feats = self.backbone(images.flatten(0, 1))
         return feats.reshape(B, N, -1)
 
+    def with_camera(self, feats: torch.Tensor, focal_ndc: torch.Tensor | None) -> torch.Tensor:
+        """Image features ``(B, N, D_feat)`` -> the model's input ``(B, N, input_dim)``: the
+        features themselves, or with ``cfg.focal_input`` the features and ``log(focal_ndc)``
+        (:func:`~quacamfm.models.camera_input.append_focal`; ``ValueError`` without it)."""
+        return append_focal(feats, focal_ndc) if self.focal_input else feats
+
     def batch_features(self, batch: dict) -> torch.Tensor:
-        """``batch["features"] (B, N, D_feat)``, or :meth:`encode` of ``batch["images"]``."""
+        """``batch["features"] (B, N, D_feat)``, or the backbone's features of
+        ``batch["images"]``; with ``cfg.focal_input`` followed by the log focal lengths of the
+        batch's ``"focal_px"`` / ``"image_hw"`` (``(B, N, D_feat + 2)``, :meth:`with_camera`)."""
         if "features" in batch and batch["features"] is not None:
             feats = batch["features"]
         elif "images" in batch:
-            feats = self.encode(batch["images"])
+            feats = self.image_features(batch["images"])
         else:
             raise ValueError("batch needs 'features' (B, N, D_feat) or 'images' (B, N, 3, S, S)")
         if feats.ndim != 3 or feats.shape[-1] != self.feat_dim:
             raise ValueError(
                 f"batch features must have shape (B, N, {self.feat_dim}), got {tuple(feats.shape)}"
             )
-        return feats
+        return self.with_camera(feats, item_focal_ndc(batch) if self.focal_input else None)
 
     def check_feats(self, feats: torch.Tensor, num_hypotheses: int) -> int:
         """Check ``feats (B, N, D_feat)`` and return ``num_hypotheses`` as an int >= 1."""
         k = check_num_hypotheses(num_hypotheses)
-        if feats.ndim != 3 or feats.shape[-1] != self.feat_dim:
+        if feats.ndim != 3 or feats.shape[-1] != self.input_dim:
             raise ValueError(
-                f"feats must have shape (B, N, {self.feat_dim}), got {tuple(feats.shape)}"
+                f"feats must have shape (B, N, {self.input_dim}), got {tuple(feats.shape)}"
+                + (" (image features + log focal: encode with focal_ndc)"
+                   if self.focal_input else "")
             )
         return k
 
@@ -176,8 +199,9 @@ class PoseModel(nn.Module):
 
     def predict(self, images: torch.Tensor, num_hypotheses: int, generator: torch.Generator,
                 steps: int | None = 30, solver: str = DEFAULT_SOLVER,
-                record: bool = False) -> SampleOutput:
-        """``sample(encode(images), ...)`` for ``images (B, N, 3, S, S)`` in [0, 1]."""
+                record: bool = False, focal_ndc: torch.Tensor | None = None) -> SampleOutput:
+        """``sample(encode(images, focal_ndc), ...)`` for ``images (B, N, 3, S, S)`` in [0, 1]
+        (``focal_ndc (B, N, 2)``: needed by a focal-conditioned model only)."""
         with torch.no_grad():
-            feats = self.encode(images)
+            feats = self.encode(images, focal_ndc)
         return self.sample(feats, num_hypotheses, generator, steps, solver, record)

@@ -51,6 +51,12 @@ time enter only the frame trunk, so the context is shared by all time repeats, f
 hypotheses, and a step costs what a frame-mode step costs. Equivariant to permutations of
 frames 1..N-1 as well.
 
+**Focal input** (``cfg.focal_input = True``, every token mode). The input of frame i is its
+image feature followed by ``log(fx_i, fy_i)`` in NDC (``models/camera_input.py``), so
+``feats`` is ``(B, N, D_feat + 2)``; the two channels are split off before standardisation and
+``FocalMLP(log f_i)`` is added to the image part of the frame token (frame and context modes)
+or to every patch token of the frame (patch mode). Computed once per sample, like the context.
+
 **Cell correlations** (``cfg.correlation = True``, frame or context tokens). The image part of
 the frame token also gets ``RefMLP(c_i0) + mean_{j != i} PairMLP(c_ij)``, where ``c_ij`` are the
 cosines between the ``g x g`` cells of frames i and j
@@ -76,6 +82,7 @@ from torch import nn
 
 from quacamfm.configs.model import TOKEN_MODES, ModelConfig
 
+from .camera_input import FOCAL_CHANNELS
 from .correlation import CellCorrelation
 from .patch_tokens import (
     ContextEncoder,
@@ -141,7 +148,8 @@ class FrameTokenTransformer(nn.Module):
     """Frame tokens + transformer encoder + MLP heads (see the module docstring).
 
     Args:
-        feat_dim: size D_feat of the per-frame image feature.
+        feat_dim: size D_feat of the per-frame image feature (with ``cfg.focal_input`` the input
+            has ``D_feat + 2`` channels, :attr:`in_dim`, see the module docstring).
         pose_dim: size P of the per-frame pose input (0: no pose input, e.g. pose regression).
         out_dims: head name -> output size, e.g. ``{"rot": 3, "trans": 3}``.
         cfg: uses ``d_model``, ``num_layers``, ``num_heads``, ``ffn_dim``, ``dropout``,
@@ -169,6 +177,13 @@ class FrameTokenTransformer(nn.Module):
         self.feat_dim, self.pose_dim, self.use_time = int(feat_dim), int(pose_dim), use_time
         self.out_dims = {k: int(v) for k, v in out_dims.items()}
         self.standardize = bool(getattr(cfg, "feature_standardize", False))
+        self.focal_input = bool(getattr(cfg, "focal_input", False))
+        #: channels of the per-frame input: the image feature, plus log(fx, fy) if focal_input
+        self.in_dim = self.feat_dim + (FOCAL_CHANNELS if self.focal_input else 0)
+        self.focal_embed = (
+            nn.Sequential(nn.Linear(FOCAL_CHANNELS, d), nn.GELU(), nn.Linear(d, d))
+            if self.focal_input else None
+        )
         if self.standardize:
             self.register_buffer("feat_mean", torch.zeros(feat_dim))
             self.register_buffer("feat_std", torch.ones(feat_dim))
@@ -232,7 +247,9 @@ class FrameTokenTransformer(nn.Module):
         self.feat_std.copy_(std)
 
     def frame_tokens(self, feats: torch.Tensor) -> torch.Tensor:
-        """``feats (B, N, D_feat)`` -> image part of the frame tokens ``(B, N, d_model)``:
+        """``feats (B, N, D_feat)`` (``(B, N, D_feat + 2)`` with ``cfg.focal_input``, whose
+        embedding is then added as in the module docstring) -> image part of the frame tokens
+        ``(B, N, d_model)``:
         ``Linear(concat(LayerNorm(z_i), ref_i))`` (``z_i`` the standardised feature with
         ``cfg.feature_standardize``, else ``feat_i``) with frame 0 flagged as the reference.
         With ``cfg.tokens="patch"``: the patch tokens ``(B, N, P, d_model)``,
@@ -244,23 +261,30 @@ class FrameTokenTransformer(nn.Module):
         It depends on the image features only, so callers that evaluate the network at many
         poses / times for the same images (time repeats in training, the steps and hypotheses
         of sampling) compute it once and pass it to :meth:`forward_tokens`."""
-        if feats.ndim != 3 or feats.shape[-1] != self.feat_dim:
+        if feats.ndim != 3 or feats.shape[-1] != self.in_dim:
             raise ValueError(
-                f"feats must have shape (B, N, {self.feat_dim}), got {tuple(feats.shape)}"
+                f"feats must have shape (B, N, {self.in_dim}), got {tuple(feats.shape)}"
+                + (" (image features + log focal, focal_input=True)" if self.focal_input else "")
             )
         B, N, _ = feats.shape
         if N < 1:
             raise ValueError("feats has no frames (N = 0)")
+        log_focal = feats[..., self.feat_dim:]
+        feats = feats[..., :self.feat_dim]
         if self.standardize:  # on the flat vector, before any reshape
             feats = (feats - self.feat_mean.to(feats)) / self.feat_std.to(feats)
         if self.tokens == "patch":
-            return embed_patches(self, self.patches.cells(feats))
-        x = torch.cat([self.feat_norm(feats), reference_indicator(B, N, feats)], dim=-1)
-        tok = self.feat_proj(x)
-        if self.tokens == "context":
-            tok = tok + self.context(feats)
-        if self.correlation is not None:
-            tok = tok + self.correlation(feats)
+            tok = embed_patches(self, self.patches.cells(feats))
+        else:
+            x = torch.cat([self.feat_norm(feats), reference_indicator(B, N, feats)], dim=-1)
+            tok = self.feat_proj(x)
+            if self.tokens == "context":
+                tok = tok + self.context(feats)
+            if self.correlation is not None:
+                tok = tok + self.correlation(feats)
+        if self.focal_embed is not None:
+            emb = self.focal_embed(log_focal.to(self.focal_embed[0].weight.dtype))
+            tok = tok + (emb[:, :, None] if self.tokens == "patch" else emb)
         return tok
 
     def _patch_forward(self, tok: torch.Tensor, cam: torch.Tensor) -> torch.Tensor:
@@ -314,7 +338,7 @@ class FrameTokenTransformer(nn.Module):
         pose: torch.Tensor | None = None,
         t: torch.Tensor | None = None,
     ) -> dict[str, torch.Tensor]:
-        """``feats (B, N, D_feat)``, ``pose (B, N, P)``, ``t (B,)`` -> ``{name: (B, N, out)}``.
+        """``feats (B, N, in_dim)``, ``pose (B, N, P)``, ``t (B,)`` -> ``{name: (B, N, out)}``.
         Frame 0 of every sample is flagged as the reference."""
         return self.forward_tokens(self.frame_tokens(feats), pose, t)
 
