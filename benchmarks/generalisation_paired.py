@@ -2,6 +2,7 @@
 
     python benchmarks/generalisation_paired.py out/gen_abl/Frame16k out/gen_abl/Old \
         [--sets heldout,proc,re10k,v1] [--out docs/generalisation/paired_frame16k_old.md]
+    python benchmarks/generalisation_paired.py out/gen_x20/A out/gen_x20/B --subsets apple,fox
 
 Reads ``A/<set>/metrics.json`` and ``B/<set>/metrics.json`` (written by
 ``benchmarks/generalisation.py``: the same test items and seeds for every method) and compares,
@@ -9,6 +10,12 @@ on the items both have, the per-item mean rotation and translation-direction err
 first hypothesis: medians, on how many items A is lower, and the two-sided Wilcoxon
 signed-rank p-value. A difference of a point or two in RRA@15 over 100 items is often within
 the item-to-item spread; this says whether it is.
+
+``--subsets apple,fox`` compares the real photo sets subset by subset instead: the RRA@15 of
+``A/<set>_seed<k>`` against ``B/<set>_seed<k>`` for every seed k both have (the same random
+subset of photos and sampling seed), with means, on how many subsets A is higher and lower, and
+the Wilcoxon p over the paired subset figures (ties dropped). The subsets of one photo set
+overlap, so this p is a guide, not an exact test.
 """
 
 from __future__ import annotations
@@ -56,14 +63,51 @@ def compare(a: Path, b: Path, sets: list[str]) -> str:
     return head + "\n" + "\n".join(rows)
 
 
+def _subset_rra(run: Path, name: str) -> dict[int, float]:
+    out = {}
+    for path in sorted(run.glob(f"{name}_seed*/metrics.json")):
+        seed = int(path.parent.name.rsplit("_seed", 1)[1])
+        rows = [r for r in json.loads(path.read_text())["results"]
+                if r["protocol"] == "posediffusion" and r["selection"] == "first"]
+        if len(rows) != 1:
+            raise ValueError(f"{path}: {len(rows)} first-hypothesis rows; pass one-method runs")
+        out[seed] = float(rows[0]["mean"]["RRA@15"])
+    return out
+
+
+def compare_subsets(a: Path, b: Path, sets: list[str]) -> str:
+    rows = []
+    for name in sets:
+        ra, rb = _subset_rra(a, name), _subset_rra(b, name)
+        seeds = sorted(set(ra) & set(rb))
+        if not seeds:
+            raise ValueError(f"set {name!r}: {a} and {b} share no subset ({name}_seed*)")
+        x = np.array([ra[k] for k in seeds])
+        y = np.array([rb[k] for k in seeds])
+        p = wilcoxon(x, y).pvalue if np.any(x != y) else 1.0
+        rows.append(f"| {name} | {len(seeds)} | {x.mean():.1f} / {y.mean():.1f} | "
+                    f"{(x > y).sum()} | {(x < y).sum()} | {p:.2g} |")
+    head = (f"A = {a.name}, B = {b.name}: RRA@15 of the first hypothesis per random subset "
+            "(seeds both have), mean A / mean B, subsets where A is higher / lower, Wilcoxon "
+            "signed-rank p (two-sided, ties dropped; the subsets overlap, so a guide).\n\n"
+            "| set | subsets | RRA@15: means | A higher | A lower | p |\n"
+            "|---|---:|---:|---:|---:|---:|")
+    return head + "\n" + "\n".join(rows)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("a", type=Path)
     ap.add_argument("b", type=Path)
     ap.add_argument("--sets", default="heldout,proc,re10k,v1")
+    ap.add_argument("--subsets", default="",
+                    help="real photo sets compared subset by subset (e.g. apple,fox) instead")
     ap.add_argument("--out", type=Path)
     args = ap.parse_args()
-    text = compare(args.a, args.b, [s for s in args.sets.split(",") if s])
+    if args.subsets:
+        text = compare_subsets(args.a, args.b, [s for s in args.subsets.split(",") if s])
+    else:
+        text = compare(args.a, args.b, [s for s in args.sets.split(",") if s])
     print(text)
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -318,3 +318,59 @@ python benchmarks/generalisation_paired.py out/gen_x/Arc16kSeed1 out/gen_x/Defor
   --sets heldout --out docs/generalisation/paired_arc16kseed1_deform16k.md
 PYTHONPATH=src python benchmarks/generalisation.py report \
   out/gen_x20/{Old,Deform16k,Arc16k,Arc16kSeed1} --out docs/generalisation/arc/draws20
+# 14. the lens lever (docs/generalisation/focal.md): Arc16k's command with the focal length as an
+#     input of every frame token (model.focal_input: log(fx, fy) in NDC of the crop, from the
+#     item's intrinsics), seeds 0 and 1 (FocalArc16k, FocalArc16kSeed1), and a second seed of
+#     the version 2.1 control (Deform16kSeed1), so that the capture lever has two seeds a side;
+#     one thread each, two runs side by side
+OMP_NUM_THREADS=1 quacamfm train $D21 --out runs/v21_frame_seed1 --seed 1 &
+OMP_NUM_THREADS=1 quacamfm train $ARC --set model.focal_input=true --out runs/v22_arc_focal &
+wait
+OMP_NUM_THREADS=1 quacamfm train $ARC --set model.focal_input=true --out runs/v22_arc_focal_seed1 \
+  --seed 1
+# every model of the comparison on the held-out style (100 items), the version 2.1 and 2.2 test
+# splits (25 sequences each) and 20 subsets of each real set (the first five are the protocol's,
+# linked into out/gen_x/LABEL), and its memorisation gap
+evf() {
+  local label=$1 run=$2 data=$3 cache=$4 s
+  OMP_NUM_THREADS=1 PYTHONPATH=src python benchmarks/generalisation.py --out out/gen_x/$label \
+    --method "$label=quacamfm:$run" --sets heldout --max-sequences 100
+  OMP_NUM_THREADS=1 PYTHONPATH=src python benchmarks/generalisation.py --out out/gen_x20/$label \
+    --method "$label=quacamfm:$run" --sets apple,fox --draws 20
+  for s in 0 1 2 3 4; do
+    ln -sfn "$PWD/out/gen_x20/$label/apple_seed$s" out/gen_x/$label/apple_seed$s
+    ln -sfn "$PWD/out/gen_x20/$label/fox_seed$s" out/gen_x/$label/fox_seed$s
+  done
+  for v in v21test=data/synth_deform v22test=data/synth_arc; do
+    [ -f out/gen_x/$label/${v%%=*}/metrics.json ] || OMP_NUM_THREADS=1 quacamfm eval \
+      --method $label=quacamfm:$run --data synthetic:${v#*=}:seen --frames 10 --max-sequences 25 \
+      --protocol posediffusion --no-plots --out out/gen_x/$label/${v%%=*}
+  done
+  OMP_NUM_THREADS=1 QUACAMFM_DATA=$data PYTHONPATH=src \
+    python benchmarks/diagnostics/train_eval.py $run $cache
+  PYTHONPATH=src python benchmarks/generalisation.py report out/gen_x/$label --out out/gen_x/$label
+}
+evf Deform16kSeed1 runs/v21_frame_seed1 data/synth_deform data/feature_cache_deform &
+evf FocalArc16k runs/v22_arc_focal data/synth_arc data/feature_cache_arc &
+wait
+evf FocalArc16kSeed1 runs/v22_arc_focal_seed1 data/synth_arc data/feature_cache_arc
+evf Arc16kSeed1 runs/v22_arc_seed1 data/synth_arc data/feature_cache_arc  # adds its test splits
+for pair in FocalArc16k:Arc16k FocalArc16kSeed1:Arc16kSeed1 Deform16kSeed1:Deform16k \
+  Arc16kSeed1:Deform16kSeed1; do
+  python benchmarks/generalisation_paired.py out/gen_x/${pair%%:*} out/gen_x/${pair#*:} \
+    --sets heldout,v21test,v22test \
+    --out docs/generalisation/paired_$(echo ${pair%%:*}_${pair#*:} | tr A-Z a-z).md
+done
+PYTHONPATH=src python benchmarks/generalisation.py report \
+  out/gen_x/{Old,Deform16k,Deform16kSeed1,Arc16k,Arc16kSeed1,FocalArc16k,FocalArc16kSeed1} \
+  --out docs/generalisation/focal
+PYTHONPATH=src python benchmarks/generalisation.py report \
+  out/gen_x20/{Old,Deform16k,Deform16kSeed1,Arc16k,Arc16kSeed1,FocalArc16k,FocalArc16kSeed1} \
+  --out docs/generalisation/focal/draws20
+# the real photos subset by subset (20 subsets; generalisation_paired.py --subsets)
+for pair in FocalArc16k:Arc16k FocalArc16kSeed1:Arc16kSeed1 Deform16kSeed1:Deform16k \
+  Arc16kSeed1:Deform16kSeed1 Arc16k:Deform16k; do
+  python benchmarks/generalisation_paired.py out/gen_x20/${pair%%:*} out/gen_x20/${pair#*:} \
+    --subsets apple,fox \
+    --out docs/generalisation/focal/subsets_$(echo ${pair%%:*}_${pair#*:} | tr A-Z a-z).md
+done
