@@ -121,6 +121,15 @@ def test_gt_npz_next_to_images(tmp_path):
     np.testing.assert_allclose(item["focal_px"].numpy(), FL * 6 * S / 12, rtol=1e-5)
     np.testing.assert_allclose(item["principal_px"].numpy(), S / 2, rtol=1e-5)
     assert item["focal_guessed"] is False
+    # the ground truth's poses with the photo reader's focal guess instead of its intrinsics
+    guess = PhotoFolder(tmp_path, image_size=S, max_side=64, focal_guess=0.9,
+                        gt_intrinsics=False)[0]
+    assert guess["focal_guessed"] is True
+    np.testing.assert_allclose(guess["focal_px"].numpy(), 0.9 * 16 * S / 12, rtol=1e-5)
+    for key in ("R_cam_from_world", "t_cam_from_world", "principal_px"):
+        np.testing.assert_allclose(guess[key].numpy(), item[key].numpy(), atol=1e-5)
+    with pytest.raises(ValueError, match="focal_guess must be > 0"):
+        PhotoFolder(tmp_path, image_size=S, focal_guess=0.0)
     np.savez(tmp_path / "gt_cameras.npz", gtR=R[:2], gtT=T[:2], gtFL=FL[:2])
     with pytest.raises(ValueError, match="gt_cameras.npz"):
         PhotoFolder(tmp_path, image_size=S)[0]

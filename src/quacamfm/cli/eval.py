@@ -77,6 +77,10 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="at most M test items per category (quick runs)")
     p.add_argument("--min-frames", type=int, default=None,
                    help="override the dataset's minimum sequence length filter (CO3D: 50)")
+    p.add_argument("--focal-guess", type=float, default=None, metavar="F",
+                   help="photos:FOLDER only: give the methods the focal guess F x max(H, W) "
+                   "instead of the ground truth's intrinsics (its poses still score them), as "
+                   "`quacamfm predict` does for photos without calibration (its default 1.2)")
     p.add_argument("--device", default="cpu", help="torch device (default cpu)")
     p.add_argument("--out", metavar="OUT", help="output folder (required except to only print "
                    "a merged report)")
@@ -129,6 +133,11 @@ def run(args: argparse.Namespace) -> int:
     from quacamfm.evaluation.sweeps import run_sweep
 
     opts = {} if args.min_frames is None else {"min_frames": args.min_frames}
+    if args.focal_guess is not None:
+        if parse_dataset_spec(args.data).kind != "photos":
+            raise ValueError(f"--focal-guess applies to photos:FOLDER data only, got "
+                             f"--data {args.data}")
+        opts |= {"focal_guess": args.focal_guess, "gt_intrinsics": False}
     kwargs = dict(num_frames=args.frames, num_hypotheses=args.hypotheses, seed=args.seed,
                   steps=args.steps, solver=args.solver,
                   protocols=tuple(args.protocol or ("posediffusion", "relpose")),

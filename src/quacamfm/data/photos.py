@@ -101,6 +101,9 @@ class PhotoFolder(Dataset):
         load_gt: look for ground-truth cameras.
         scale_rule: translation scale rule of the canonical frame (ground truth only).
         allow_partial_gt: ground truth for only some photos is a warning, not an error.
+        gt_intrinsics: use the ground truth's intrinsics where it has them (default); False
+            uses the focal guess even then, keeping the ground-truth poses for scoring (what a
+            model is given on photos without calibration, as ``quacamfm eval --focal-guess``).
     """
 
     def __init__(
@@ -112,6 +115,7 @@ class PhotoFolder(Dataset):
         load_gt: bool = True,
         scale_rule: ScaleRule | str = ScaleRule.MEDIAN,
         allow_partial_gt: bool = False,
+        gt_intrinsics: bool = True,
     ) -> None:
         folder = Path(path)
         if folder.is_file():
@@ -142,6 +146,10 @@ class PhotoFolder(Dataset):
         self.focal_guess = float(focal_guess)
         self.scale_rule = ScaleRule(scale_rule)
         self.allow_partial_gt = bool(allow_partial_gt)
+        self.gt_intrinsics = bool(gt_intrinsics)
+        if not self.focal_guess > 0:
+            raise ValueError(f"focal_guess must be > 0 (units of the longer image side), got "
+                             f"{focal_guess!r}")
         self.gt_source: Path | None = None
         #: cameras of the photos that have ground truth, when only some have (else None)
         self.partial_ground_truth: NamedCameras | None = None
@@ -253,7 +261,7 @@ class PhotoFolder(Dataset):
         ohw = torch.tensor(orig_hw, dtype=torch.float64)
         cams = self._gt_cameras(ohw)
         to_loaded = lhw.flip(-1) / ohw.flip(-1)  # (N, 2) x, y scale
-        if cams is not None and cams.focal_px.isfinite().all():
+        if self.gt_intrinsics and cams is not None and cams.focal_px.isfinite().all():
             focal = cams.focal_px * to_loaded
             principal = cams.principal_px * to_loaded
             guessed = False
