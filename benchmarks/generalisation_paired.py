@@ -14,14 +14,16 @@ the item-to-item spread; this says whether it is.
 ``--subsets apple,fox`` compares the real photo sets subset by subset instead: the RRA@15 of
 ``A/<set>_seed<k>`` against ``B/<set>_seed<k>`` for every seed k both have (the same random
 subset of photos and sampling seed), with means, on how many subsets A is higher and lower, and
-the Wilcoxon p over the paired subset figures (ties dropped). The subsets of one photo set
-overlap, so this p is a guide, not an exact test.
+the Wilcoxon and sign-flip p over the paired subset figures; runs evaluated differently
+(data, frames, steps, ``--focal-guess``, ...) are refused. The subsets of one photo set overlap,
+so these p are a guide, not exact tests.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -63,16 +65,44 @@ def compare(a: Path, b: Path, sets: list[str]) -> str:
     return head + "\n" + "\n".join(rows)
 
 
-def _subset_rra(run: Path, name: str) -> dict[int, float]:
+#: config entries two subset runs must share to be paired (the seed is the subset's own)
+_PAIRED_CONFIG = ("dataset", "frames", "num_hypotheses", "steps", "solver", "dataset_options")
+
+
+def _subset_rra(run: Path, name: str) -> dict[int, tuple[float, dict]]:
+    """``{seed: (RRA@15, config)}`` of ``run/<name>_seed<k>/metrics.json``: the first hypothesis
+    of its single method at the PoseDiffusion protocol."""
     out = {}
     for path in sorted(run.glob(f"{name}_seed*/metrics.json")):
-        seed = int(path.parent.name.rsplit("_seed", 1)[1])
-        rows = [r for r in json.loads(path.read_text())["results"]
+        m = re.fullmatch(rf"{re.escape(name)}_seed(\d+)", path.parent.name)
+        if m is None:
+            continue  # e.g. a stray copy, apple_seed3_old
+        d = json.loads(path.read_text())
+        if len(d["methods"]) != 1:
+            raise ValueError(f"{path}: holds {len(d['methods'])} methods; pass one-method runs")
+        rows = [r for r in d["results"]
                 if r["protocol"] == "posediffusion" and r["selection"] == "first"]
         if len(rows) != 1:
-            raise ValueError(f"{path}: {len(rows)} first-hypothesis rows; pass one-method runs")
-        out[seed] = float(rows[0]["mean"]["RRA@15"])
+            raise ValueError(f"{path}: {len(rows)} first-hypothesis rows (one frame count "
+                             "expected)")
+        cfg = {k: d["config"].get(k) for k in _PAIRED_CONFIG}
+        out[int(m.group(1))] = (float(rows[0]["mean"]["RRA@15"]), cfg)
     return out
+
+
+def sign_flip_p(diff: np.ndarray, resamples: int = 200_000) -> float:
+    """Two-sided p of the paired differences' mean under random sign flips: exact (all 2^n
+    sign patterns of the nonzero differences) up to n = 20, else ``resamples`` seeded draws."""
+    d = diff[diff != 0]
+    n = len(d)
+    if n == 0:
+        return 1.0
+    obs = abs(d.sum())
+    if n <= 20:
+        signs = 1 - 2 * ((np.arange(2 ** n)[:, None] >> np.arange(n)) & 1)
+    else:
+        signs = np.random.default_rng(0).choice([-1, 1], size=(resamples, n))
+    return float((np.abs(signs @ d) >= obs - 1e-9).mean())
 
 
 def compare_subsets(a: Path, b: Path, sets: list[str]) -> str:
@@ -82,16 +112,24 @@ def compare_subsets(a: Path, b: Path, sets: list[str]) -> str:
         seeds = sorted(set(ra) & set(rb))
         if not seeds:
             raise ValueError(f"set {name!r}: {a} and {b} share no subset ({name}_seed*)")
-        x = np.array([ra[k] for k in seeds])
-        y = np.array([rb[k] for k in seeds])
+        for k in seeds:
+            if ra[k][1] != rb[k][1]:
+                diff = {key: (ra[k][1][key], rb[k][1][key]) for key in _PAIRED_CONFIG
+                        if ra[k][1][key] != rb[k][1][key]}
+                raise ValueError(f"set {name!r}, seed {k}: {a} and {b} were not evaluated alike "
+                                 f"({diff}); they cannot be paired")
+        x = np.array([ra[k][0] for k in seeds])
+        y = np.array([rb[k][0] for k in seeds])
         p = wilcoxon(x, y).pvalue if np.any(x != y) else 1.0
         rows.append(f"| {name} | {len(seeds)} | {x.mean():.1f} / {y.mean():.1f} | "
-                    f"{(x > y).sum()} | {(x < y).sum()} | {p:.2g} |")
+                    f"{(x > y).sum()} | {(x < y).sum()} | {p:.2g} | {sign_flip_p(x - y):.2g} |")
     head = (f"A = {a.name}, B = {b.name}: RRA@15 of the first hypothesis per random subset "
-            "(seeds both have), mean A / mean B, subsets where A is higher / lower, Wilcoxon "
-            "signed-rank p (two-sided, ties dropped; the subsets overlap, so a guide).\n\n"
-            "| set | subsets | RRA@15: means | A higher | A lower | p |\n"
-            "|---|---:|---:|---:|---:|---:|")
+            "(seeds both have), mean A / mean B, subsets where A is higher / lower, two-sided "
+            "p-values of the paired subset figures: Wilcoxon signed-rank (ties dropped, normal "
+            "approximation) and an exact sign-flip test of the mean difference. The subsets "
+            "overlap, so both are a guide.\n\n"
+            "| set | subsets | RRA@15: means | A higher | A lower | Wilcoxon p | sign-flip p |\n"
+            "|---|---:|---:|---:|---:|---:|---:|")
     return head + "\n" + "\n".join(rows)
 
 

@@ -140,15 +140,32 @@ def test_checkpoint_round_trip_and_the_predictor_passes_the_item_focal(tmp_path)
     assert model.state_dict().keys() == fresh.state_dict().keys()
     pred = build_predictor(f"quacamfm:{run}", steps=3)
     size = cfg.model.image_size
-    runs = {f: pred.predict(_item(f, size=size), 1, torch.Generator().manual_seed(1))
-            for f in (16.0, 16.0, 64.0)}
-    a = pred.predict(_item(16.0, size=size), 1, torch.Generator().manual_seed(1))
-    assert torch.equal(a.R_cam_from_world, runs[16.0].R_cam_from_world)  # deterministic
-    assert not torch.allclose(a.R_cam_from_world, runs[64.0].R_cam_from_world)
-    no_focal = {k: v for k, v in _item(16.0, size=size).items() if k != "focal_px"}
+    item = _item(16.0, size=size)
+    got = pred.predict(item, 1, torch.Generator().manual_seed(1))
+    # the predictor gives the model the item's focal lengths in NDC (16 px of a 32 px crop: 1.0)
+    model = pred.model
+    with torch.no_grad():
+        feats = model.encode(item["images"][None], torch.full((1, 3, 2), 16.0 / (size / 2)))
+        want = model.sample(feats, 1, torch.Generator().manual_seed(1), steps=3)
+    assert torch.allclose(got.R_cam_from_world, want.R_cam_from_world[0].float(), atol=1e-6)
+    other = pred.predict(_item(64.0, size=size), 1, torch.Generator().manual_seed(1))
+    assert not torch.allclose(got.R_cam_from_world, other.R_cam_from_world)
+    no_focal = {k: v for k, v in item.items() if k != "focal_px"}
     with pytest.raises(ValueError, match="'focal_px'"):
         pred.predict(no_focal, 1, torch.Generator().manual_seed(1))
-    assert pred.floor_parts(_item(16.0, size=size), 2, torch.Generator())["velocity_s"] >= 0
+    floor = pred.floor_parts(item, 2, torch.Generator())
+    assert set(floor) == {"backbone_s", "velocity_s", "steps"}
+
+
+def test_a_guessed_focal_is_warned_about_once(tmp_path, caplog):
+    run = untrained_run(tmp_path / "run", focal_input=True)
+    pred = build_predictor(f"quacamfm:{run}", steps=2)
+    size = pred.image_size
+    item = _item(16.0, size=size) | {"focal_guessed": True}
+    with caplog.at_level("WARNING"):
+        for _ in range(2):
+            pred.predict(item, 1, torch.Generator().manual_seed(1))
+    assert sum("focal lengths are a guess" in r.getMessage() for r in caplog.records) == 1
 
 
 def _rotation_errors_deg(R_pred: torch.Tensor, R_gt: torch.Tensor) -> torch.Tensor:
@@ -190,3 +207,13 @@ def test_the_focal_input_resolves_a_lens_ambiguity():
         err[focal_input] = float(_rotation_errors_deg(out.R_cam_from_world[:, 0, 1:],
                                                       R[:, 1:]).mean())
     assert err[True] < 0.75 * err[False], err
+
+
+def test_the_benchmark_item_carries_intrinsics_for_a_focal_model(tmp_path):
+    from quacamfm.evaluation.bench import bench_item
+
+    run = untrained_run(tmp_path / "run", focal_input=True)
+    pred = build_predictor(f"quacamfm:{run}", steps=2)
+    item = bench_item(3, pred.image_size, torch.Generator().manual_seed(0))
+    assert torch.allclose(item_focal_ndc(item), torch.full((3, 2), 2.0))
+    assert pred.predict(item, 2, torch.Generator().manual_seed(1)).valid.all()

@@ -41,8 +41,10 @@ __all__ = ["bench_item", "peak_memory_mib", "run_bench", "bench_table", "bench_p
 
 
 def bench_item(num_frames: int, image_size: int, generator: torch.Generator) -> dict[str, Any]:
-    """A synthetic item: random images ``(N, 3, S, S)`` in [0, 1] and random canonical poses
-    (uniform rotations, Gaussian translations; frame 0 is the identity)."""
+    """A synthetic item: random images ``(N, 3, S, S)`` in [0, 1], random canonical poses
+    (uniform rotations, Gaussian translations; frame 0 is the identity) and crop intrinsics
+    (focal length S, NDC 2, principal point at the centre: a focal-conditioned model needs
+    them)."""
     n, s = int(num_frames), int(image_size)
     images = torch.rand((n, 3, s, s), generator=generator)
     q = torch.randn((n, 4), generator=generator)
@@ -51,6 +53,9 @@ def bench_item(num_frames: int, image_size: int, generator: torch.Generator) -> 
     t = torch.randn((n, 3), generator=generator)
     t[0] = 0.0
     return {"images": images, "R_cam_from_world": quat_to_rotmat(q), "t_cam_from_world": t,
+            "focal_px": torch.full((n, 2), float(s)),
+            "principal_px": torch.full((n, 2), s / 2.0),
+            "image_hw": torch.full((n, 2), float(s)),
             "category": "bench", "sequence": "bench",
             "frame_keys": [f"bench/bench/{i}" for i in range(n)]}
 

@@ -9,6 +9,7 @@ fixed by the model and whose per-step cost is one trunk pass. Poses are OpenCV
 
 from __future__ import annotations
 
+import logging
 from typing import Any
 
 import torch
@@ -22,6 +23,8 @@ from quacamfm.models.camera_input import item_focal_ndc
 from .predictor import Prediction, Predictor, Timer
 
 __all__ = ["ModelPredictor", "TrunkModelPredictor", "item_images"]
+
+log = logging.getLogger(__name__)
 
 
 def item_images(item: dict[str, Any], name: str, image_size: int | None) -> torch.Tensor:
@@ -74,6 +77,7 @@ class ModelPredictor(Predictor):
         self.image_size = None if image_size is None else int(image_size)
         self.can_record = bool(getattr(model, "can_record", False))
         self.name = name
+        self._warned_guess = False
         self.config = {"method": method or name, "steps": self.steps, "solver": self.solver,
                        "checkpoint": checkpoint, "image_size": self.image_size,
                        "rotation_path": getattr(cfg, "rotation_path", None),
@@ -92,6 +96,10 @@ class ModelPredictor(Predictor):
                 focal = item_focal_ndc(item)[None].to(self.device)
             except ValueError as e:
                 raise ValueError(f"{self.name}: {e}") from None
+            if item.get("focal_guessed") and not self._warned_guess:
+                self._warned_guess = True
+                log.warning("%s is focal-conditioned and these photos' focal lengths are a "
+                            "guess, not a calibration: its poses depend on the guess", self.name)
         return self.model.encode(self.images(item), focal)
 
     def sample(self, feats: torch.Tensor, k: int, generator: torch.Generator, record: bool,
