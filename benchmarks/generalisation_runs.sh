@@ -320,13 +320,13 @@ PYTHONPATH=src python benchmarks/generalisation.py report \
   out/gen_x20/{Old,Deform16k,Arc16k,Arc16kSeed1} --out docs/generalisation/arc/draws20
 # 14. the lens lever (docs/generalisation/focal.md): Arc16k's command with the focal length as an
 #     input of every frame token (model.focal_input: log(fx, fy) in NDC of the crop, from the
-#     item's intrinsics), seeds 0 and 1 (FocalArc16k, FocalArc16kSeed1), and a second seed of
-#     the version 2.1 control (Deform16kSeed1), so that the capture lever has two seeds a side;
-#     one thread each, two runs side by side
+#     item's intrinsics; FocalArc16k), and a second seed of the version 2.1 control
+#     (Deform16kSeed1), so that the capture lever has two seeds a side; one thread each, side by
+#     side; then FocalArc16k with --seed 1 alone with two threads (FocalArc16kSeed1)
 OMP_NUM_THREADS=1 quacamfm train $D21 --out runs/v21_frame_seed1 --seed 1 &
 OMP_NUM_THREADS=1 quacamfm train $ARC --set model.focal_input=true --out runs/v22_arc_focal &
 wait
-OMP_NUM_THREADS=1 quacamfm train $ARC --set model.focal_input=true --out runs/v22_arc_focal_seed1 \
+OMP_NUM_THREADS=2 quacamfm train $ARC --set model.focal_input=true --out runs/v22_arc_focal_seed1 \
   --seed 1
 # every model of the comparison on the held-out style (100 items), the version 2.1 and 2.2 test
 # splits (25 sequences each) and 20 subsets of each real set (the first five are the protocol's,
@@ -353,14 +353,29 @@ evf() {
 evf Deform16kSeed1 runs/v21_frame_seed1 data/synth_deform data/feature_cache_deform &
 evf FocalArc16k runs/v22_arc_focal data/synth_arc data/feature_cache_arc &
 wait
-evf FocalArc16kSeed1 runs/v22_arc_focal_seed1 data/synth_arc data/feature_cache_arc
 evf Arc16kSeed1 runs/v22_arc_seed1 data/synth_arc data/feature_cache_arc  # adds its test splits
-for pair in FocalArc16k:Arc16k FocalArc16kSeed1:Arc16kSeed1 Deform16kSeed1:Deform16k \
-  Arc16kSeed1:Deform16kSeed1; do
+evf FocalArc16kSeed1 runs/v22_arc_focal_seed1 data/synth_arc data/feature_cache_arc
+# FocalArc16k on the real photos with the photo reader's focal guess instead of the calibration
+OMP_NUM_THREADS=1 PYTHONPATH=src python benchmarks/generalisation.py --out out/gen_x20g/FocalArc16k \
+  --method "FocalArc16k=quacamfm:runs/v22_arc_focal" --sets apple,fox --draws 20 \
+  --extra --focal-guess 1.2
+# how far FocalArc16k's answers move with the focal lengths halved and doubled
+for spec in synthetic:data/synth_proc:unseen; do
+  OMP_NUM_THREADS=1 PYTHONPATH=src python benchmarks/diagnostics/focal_sensitivity.py \
+    runs/v22_arc_focal $spec --items 50
+done
+for set in fox co3d_apple; do
+  OMP_NUM_THREADS=1 PYTHONPATH=src python benchmarks/diagnostics/focal_sensitivity.py \
+    runs/v22_arc_focal photos:/work/shared/data/real/$set/images --items 20 --seeds 0-19
+done
+for pair in FocalArc16k:Arc16k FocalArc16k:Arc16kSeed1 FocalArc16kSeed1:Arc16kSeed1 \
+  FocalArc16kSeed1:Arc16k Deform16kSeed1:Deform16k Arc16kSeed1:Deform16kSeed1; do
   python benchmarks/generalisation_paired.py out/gen_x/${pair%%:*} out/gen_x/${pair#*:} \
     --sets heldout,v21test,v22test \
     --out docs/generalisation/paired_$(echo ${pair%%:*}_${pair#*:} | tr A-Z a-z).md
 done
+python benchmarks/generalisation_paired.py out/gen_x/FocalArc16k out/gen_x/Old --sets heldout \
+  --out docs/generalisation/paired_focalarc16k_old.md
 PYTHONPATH=src python benchmarks/generalisation.py report \
   out/gen_x/{Old,Deform16k,Deform16kSeed1,Arc16k,Arc16kSeed1,FocalArc16k,FocalArc16kSeed1} \
   --out docs/generalisation/focal
@@ -368,9 +383,26 @@ PYTHONPATH=src python benchmarks/generalisation.py report \
   out/gen_x20/{Old,Deform16k,Deform16kSeed1,Arc16k,Arc16kSeed1,FocalArc16k,FocalArc16kSeed1} \
   --out docs/generalisation/focal/draws20
 # the real photos subset by subset (20 subsets; generalisation_paired.py --subsets)
-for pair in FocalArc16k:Arc16k FocalArc16kSeed1:Arc16kSeed1 Deform16kSeed1:Deform16k \
-  Arc16kSeed1:Deform16kSeed1 Arc16k:Deform16k; do
+for pair in FocalArc16k:Arc16k FocalArc16k:Arc16kSeed1 FocalArc16kSeed1:Arc16kSeed1 \
+  FocalArc16kSeed1:Arc16k Deform16kSeed1:Deform16k Arc16kSeed1:Deform16kSeed1 Arc16k:Deform16k \
+  Arc16kSeed1:Arc16k Deform16kSeed1:Arc16k; do
   python benchmarks/generalisation_paired.py out/gen_x20/${pair%%:*} out/gen_x20/${pair#*:} \
     --subsets apple,fox \
     --out docs/generalisation/focal/subsets_$(echo ${pair%%:*}_${pair#*:} | tr A-Z a-z).md
 done
+# the capture lever pooled over the two seeds a side (each subset's mean over the seeds)
+python - <<'PY'
+import sys
+from pathlib import Path
+import numpy as np
+sys.path.insert(0, "benchmarks")
+from generalisation_paired import _subset_rra, sign_flip_p
+def pooled(labels, name):
+    runs = [_subset_rra(Path("out/gen_x20") / label, name) for label in labels]
+    seeds = sorted(set.intersection(*[set(r) for r in runs]))
+    return np.array([[r[k][0] for k in seeds] for r in runs]).mean(0)
+for name in ("apple", "fox"):
+    a, b = pooled(["Arc16k", "Arc16kSeed1"], name), pooled(["Deform16k", "Deform16kSeed1"], name)
+    print(name, f"{a.mean():.1f} / {b.mean():.1f}", (a > b).sum(), (a < b).sum(),
+          f"sign-flip p {sign_flip_p(a - b):.2g}")
+PY
