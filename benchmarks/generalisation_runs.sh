@@ -401,8 +401,10 @@ def pooled(labels, name):
     runs = [_subset_rra(Path("out/gen_x20") / label, name) for label in labels]
     seeds = sorted(set.intersection(*[set(r) for r in runs]))
     return np.array([[r[k][0] for k in seeds] for r in runs]).mean(0)
-for name in ("apple", "fox"):
-    a, b = pooled(["Arc16k", "Arc16kSeed1"], name), pooled(["Deform16k", "Deform16kSeed1"], name)
-    print(name, f"{a.mean():.1f} / {b.mean():.1f}", (a > b).sum(), (a < b).sum(),
-          f"sign-flip p {sign_flip_p(a - b):.2g}")
+for name in ("apple", "fox"):  # version 2.2 against 2.1, then the lens input against none
+    for x, y in ((["Arc16k", "Arc16kSeed1"], ["Deform16k", "Deform16kSeed1"]),
+                 (["FocalArc16k", "FocalArc16kSeed1"], ["Arc16k", "Arc16kSeed1"])):
+        a, b = pooled(x, name), pooled(y, name)
+        print(name, x[0], y[0], f"{a.mean():.1f} / {b.mean():.1f}", (a > b).sum(),
+              (a < b).sum(), f"sign-flip p {sign_flip_p(a - b):.2g}")
 PY
