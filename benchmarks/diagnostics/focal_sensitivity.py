@@ -21,17 +21,6 @@ from quacamfm.evaluation.metrics import accuracy, pairwise_errors
 from quacamfm.methods import build_predictor
 
 
-def rel_angle_deg(Ra: torch.Tensor, Rb: torch.Tensor) -> torch.Tensor:
-    """Angles between the relative rotations R_i R_j^T of two predictions, all i < j."""
-    n = Ra.shape[0]
-    i, j = torch.triu_indices(n, n, 1)
-    ra = Ra[i] @ Ra[j].transpose(-1, -2)
-    rb = Rb[i] @ Rb[j].transpose(-1, -2)
-    d = ra.transpose(-1, -2) @ rb
-    cos = ((d.diagonal(dim1=-1, dim2=-2).sum(-1) - 1) / 2).clamp(-1, 1)
-    return torch.rad2deg(torch.arccos(cos))
-
-
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("run")
@@ -60,12 +49,13 @@ def main() -> None:
         for s in rot:
             it = dict(item) | {"focal_px": item["focal_px"] * s}
             p = pred.predict(it, 1, torch.Generator().manual_seed(k))
-            out[s] = p.R_cam_from_world[0].double()
+            out[s] = (p.R_cam_from_world[0], p.t_cam_from_world[0])
             r, _ = pairwise_errors(p.R_cam_from_world[0], p.t_cam_from_world[0],
                                    item["R_cam_from_world"], item["t_cam_from_world"])
             rot[s].append(r)
         for s in scales:
-            change[s].append(rel_angle_deg(out[1.0], out[s]))
+            # the scaled focal's relative rotations scored against the true focal's
+            change[s].append(pairwise_errors(*out[s], *out[1.0])[0])
     print(f"{a.run} on {a.spec}, {len(items)} items of {a.frames} frames")
     for s in rot:
         line = f"focal x {s:g}: RRA@15 {accuracy(torch.cat(rot[s]), 15):.1f}"

@@ -17,6 +17,7 @@ from toy_scene import fit_losses
 
 from quacamfm.configs.model import ModelConfig
 from quacamfm.geometry.cameras import Cameras, focal_px_to_ndc
+from quacamfm.geometry.quaternion import rotmat_geodesic
 from quacamfm.methods import CATALOG, build_predictor, load_checkpoint
 from quacamfm.models.camera_input import FOCAL_CHANNELS, append_focal, item_focal_ndc
 
@@ -168,12 +169,6 @@ def test_a_guessed_focal_is_warned_about_once(tmp_path, caplog):
     assert sum("focal lengths are a guess" in r.getMessage() for r in caplog.records) == 1
 
 
-def _rotation_errors_deg(R_pred: torch.Tensor, R_gt: torch.Tensor) -> torch.Tensor:
-    d = R_pred.transpose(-1, -2) @ R_gt
-    cos = (d.diagonal(dim1=-1, dim2=-2).sum(-1) - 1) / 2
-    return torch.rad2deg(torch.arccos(cos.clamp(-1, 1)))
-
-
 def test_the_focal_input_resolves_a_lens_ambiguity():
     """A toy where the features see the rotation through the lens: frame i shows Exp(f Log R_i)
     (a longer focal length, a larger image change for the same rotation). Every sample comes
@@ -204,8 +199,8 @@ def test_the_focal_input_resolves_a_lens_ambiguity():
         with torch.no_grad():
             out = model.eval().sample(model.batch_features(batch), 1,
                                       torch.Generator().manual_seed(2), steps=10)
-        err[focal_input] = float(_rotation_errors_deg(out.R_cam_from_world[:, 0, 1:],
-                                                      R[:, 1:]).mean())
+        angle = rotmat_geodesic(out.R_cam_from_world[:, 0, 1:].double(), R[:, 1:].double())
+        err[focal_input] = float(torch.rad2deg(angle).mean())
     assert err[True] < 0.75 * err[False], err
 
 
