@@ -37,7 +37,7 @@ from .diffusion import DIFFUSION
 from .guided import GUIDED
 from .posereg import POSEREG
 from .quacamfm import QUACAMFM, QUACAMFM_LERP
-from .reference import ORACLE, RANDOM
+from .reference import ORACLE, RANDOM, STATIC
 from .sfm import SFM
 from .spec import BuildContext, MethodSpec
 from .wrappers import CONSENSUS, MEDOID
@@ -60,7 +60,7 @@ __all__ = [
 #: method name -> spec, in the order ``quacamfm methods`` lists them
 CATALOG: dict[str, MethodSpec] = {s.name: s for s in (
     QUACAMFM, QUACAMFM_LERP, POSEREG, DIFFUSION, GUIDED, SFM, COLMAP, MEDOID, CONSENSUS,
-    ORACLE, RANDOM,
+    ORACLE, RANDOM, STATIC,
 )}
 
 

@@ -1,5 +1,6 @@
 """Reference methods that bound every table: ``oracle`` (the ground truth through the whole
-pipeline: scores 100) and ``random`` (poses drawn from the flow prior: chance level)."""
+pipeline: scores 100), ``random`` (poses drawn from the flow prior: chance level) and ``static``
+(every camera at one pose: the no-motion floor)."""
 
 from __future__ import annotations
 
@@ -14,7 +15,7 @@ from quacamfm.models.base import check_num_hypotheses
 
 from .spec import MethodSpec
 
-__all__ = ["OraclePredictor", "RandomPredictor", "ORACLE", "RANDOM"]
+__all__ = ["OraclePredictor", "RandomPredictor", "StaticPredictor", "ORACLE", "RANDOM", "STATIC"]
 
 
 class OraclePredictor(Predictor):
@@ -73,6 +74,36 @@ class RandomPredictor(Predictor):
         return Prediction(R, t, torch.ones(k, n, dtype=torch.bool), extra)
 
 
+class StaticPredictor(Predictor):
+    """Every camera at one pose: identity ``cam_from_world`` rotation and zero translation,
+    K identical hypotheses, no input read but the frame count.
+
+    The floor of "no motion": every predicted relative rotation is the identity, so its RRA@k
+    is the share of true camera pairs less than k degrees apart (high on captures that barely
+    turn, zero on wide orbits). Its relative translations have zero length, which the metrics
+    score as the worst case: it claims nothing about translation."""
+
+    name = "static"
+
+    def __init__(self, device: str | torch.device = "cpu") -> None:
+        super().__init__(device)
+        self.config = {"method": "static"}
+
+    def predict(
+        self, item: dict[str, Any], num_hypotheses: int, generator: torch.Generator,
+        record: bool = False,
+    ) -> Prediction:
+        k = check_num_hypotheses(num_hypotheses)
+        self.check_record(record)
+        n = num_frames(item)
+        timer = Timer(self.device)
+        with timer.section("total"):
+            R = torch.eye(3).expand(k, n, 3, 3).clone()
+            t = torch.zeros(k, n, 3)
+        extra = {"time_backbone_s": 0.0, "time_flow_s": 0.0, "time_total_s": timer.parts["total"]}
+        return Prediction(R, t, torch.ones(k, n, dtype=torch.bool), extra)
+
+
 ORACLE = MethodSpec(
     name="oracle",
     description="the ground truth through the pipeline's conversions (scores 100: checks "
@@ -85,4 +116,12 @@ RANDOM = MethodSpec(
     name="random",
     description="poses drawn from the flow prior (chance level)",
     build=lambda ctx: RandomPredictor(ctx.device),
+)
+
+STATIC = MethodSpec(
+    name="static",
+    description="every camera at one pose (the no-motion floor: RRA@k is the share of true "
+                "pairs within k degrees; translations score worst)",
+    build=lambda ctx: StaticPredictor(ctx.device),
+    deterministic=True,
 )
