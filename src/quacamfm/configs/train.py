@@ -56,6 +56,9 @@ class DataConfig:
     num_workers: int = _f(0, "DataLoader worker processes")
     crop: str = _f("center", "crop: 'center' or 'bbox' (square around the object mask)")
     augment: bool = _f(False, "crop and colour jitter (ignored with cached features)")
+    mirror: float = _f(0.0, "probability that a training item is the left-right mirror image of "
+                            "its scene (world mirrored in x; a feature cache then also holds "
+                            "every mirrored frame)")
     min_frames: int = _f(50, "drop sequences with fewer frames in the split")
     max_sequences: int | None = _f(
         None, "keep at most this many training sequences per category (None: all)")
@@ -69,6 +72,10 @@ class DataConfig:
         if len(self.n_range) != 2 or not 1 <= self.n_range[0] <= self.n_range[1]:
             raise ValueError(f"DataConfig.n_range must be (min, max), 1 <= min <= max: "
                              f"{self.n_range}")
+        self.mirror = float(self.mirror)
+        if not 0.0 <= self.mirror <= 1.0:
+            raise ValueError(f"DataConfig.mirror must be a probability in [0, 1], got "
+                             f"{self.mirror}")
         if self.categories is not None:
             if isinstance(self.categories, str):
                 self.categories = [c for c in self.categories.split(",") if c]

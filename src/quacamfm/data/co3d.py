@@ -22,6 +22,12 @@ Only light per-frame metadata is kept in memory; images are read lazily with PIL
 Test split: tuples drawn once at construction with the protocol's single seeded generator
 (:func:`quacamfm.data.sampling.protocol_test_tuples`). Train split: item ``(i, N)`` draws N
 frames of sequence i with a generator seeded by ``(seed, epoch, i)`` (call :meth:`set_epoch`).
+
+Mirror augmentation (train split, ``mirror=p``): with probability p an item is the left-right
+mirror image of its scene, every frame of it flipped and its cameras those of the world mirrored
+in x (:func:`quacamfm.geometry.cameras.mirror_x`); its frame keys end in :data:`MIRROR_SUFFIX`,
+and :meth:`Co3dDataset.iter_frames` then also yields every mirrored crop, so a feature cache
+holds both.
 """
 
 from __future__ import annotations
@@ -37,7 +43,7 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from quacamfm.geometry.cameras import Cameras
+from quacamfm.geometry.cameras import Cameras, mirror_x
 from quacamfm.geometry.canonical import ScaleRule, canonicalize
 from quacamfm.io.co3d import read_jgz
 from quacamfm.io.images import load_mask, load_rgb, read_image_hw
@@ -57,7 +63,10 @@ from .transforms import (
     square_box_around,
 )
 
-__all__ = ["Co3dDataset", "build_pose_item", "read_jgz"]
+__all__ = ["Co3dDataset", "MIRROR_SUFFIX", "build_pose_item", "read_jgz"]
+
+#: appended to the frame key of a mirrored frame (``category/sequence/frame|mirror``)
+MIRROR_SUFFIX = "|mirror"
 
 log = logging.getLogger(__name__)
 
@@ -187,6 +196,8 @@ class Co3dDataset(Dataset):
         bbox_expand: expansion of the mask box for ``crop="bbox"``.
         max_sequences: keep at most this many sequences per category (the first ones by name
             that pass the filters; ``None``: all), e.g. for training-set-size ablations.
+        mirror: probability that a training item is mirrored (module docstring); 0: never,
+            and no random draw is made, so every other draw is as without it.
 
     Attributes:
         stats: counters of what was read and dropped (also logged).
@@ -212,8 +223,15 @@ class Co3dDataset(Dataset):
         det_range: tuple[float, float] = (0.99, 1.01),
         bbox_expand: float = 1.2,
         max_sequences: int | None = None,
+        mirror: float = 0.0,
     ) -> None:
         self.root = Path(root)
+        mirror = float(mirror)
+        if not 0.0 <= mirror <= 1.0:
+            raise ValueError(f"mirror must be a probability in [0, 1], got {mirror}")
+        if mirror > 0 and split != "train":
+            raise ValueError(f"mirror augmentation is for the train split, not {split!r}")
+        self.mirror = mirror
         if max_sequences is not None and (isinstance(max_sequences, bool)
                                           or not isinstance(max_sequences, int)
                                           or max_sequences < 1):
@@ -550,17 +568,29 @@ class Co3dDataset(Dataset):
             # separate stream from the frame draw: (seed, epoch, index, 1)
             rng = np.random.default_rng([self.seed, self.epoch, index, 1])
         images, R, t, f, p = self._load_frames(seq, ks, rng)
+        keys = [self._frame_key(seq, k) for k in ks]
+        # a separate stream again, (seed, epoch, index, 2), drawn only when mirroring is on
+        if self.mirror > 0 and np.random.default_rng(
+                [self.seed, self.epoch, index, 2]).random() < self.mirror:
+            R, t, p = mirror_x(R, t, p, float(self.image_size))
+            keys = [k + MIRROR_SUFFIX for k in keys]
+            if images is not None:
+                images = torch.flip(images, dims=[-1])
         if images is not None and rng is not None:
             images = apply_color_jitter(images, sample_color_jitter(rng))
         return build_pose_item(
-            R, t, f, p, self.image_size, [self._frame_key(seq, k) for k in ks],
+            R, t, f, p, self.image_size, keys,
             seq.name, seq.category, images=images, scale_rule=self.scale_rule,
         )  # fmt: skip
 
     def iter_frames(self) -> Iterator[tuple[str, torch.Tensor]]:
-        """Yield ``(frame_key, image (3, S, S))`` for every kept frame, deterministic crop."""
+        """Yield ``(frame_key, image (3, S, S))`` for every kept frame, deterministic crop; with
+        mirroring on, each frame's mirrored crop follows it under its mirrored key."""
         for seq in self._seqs:
             for k in range(len(seq)):
                 img, _ = load_rgb(self.root / seq.image_paths[k])
                 box = self._square_box(seq, k, (img.height, img.width), None)
-                yield self._frame_key(seq, k), pil_to_tensor(crop_resize(img, box, self.image_size))
+                crop = pil_to_tensor(crop_resize(img, box, self.image_size))
+                yield self._frame_key(seq, k), crop
+                if self.mirror > 0:
+                    yield self._frame_key(seq, k) + MIRROR_SUFFIX, torch.flip(crop, dims=[-1])

@@ -31,6 +31,7 @@ __all__ = [
     "FLIP_P3D",
     "camera_centres",
     "focal_px_to_ndc",
+    "mirror_x",
     "pytorch3d_to_opencv",
     "opencv_to_pytorch3d",
 ]
@@ -53,6 +54,38 @@ def focal_px_to_ndc(focal_px: torch.Tensor, image_hw: torch.Tensor) -> torch.Ten
         raise ValueError(f"focal_px and image_hw must end in 2, got {tuple(focal_px.shape)} and "
                          f"{tuple(image_hw.shape)}")
     return focal_px / (image_hw.min(dim=-1).values[..., None] / 2.0)
+
+
+def mirror_x(
+    R_cam_from_world: torch.Tensor,
+    t_cam_from_world: torch.Tensor,
+    principal_px: torch.Tensor,
+    image_width: float | torch.Tensor,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """The cameras that see the left-right mirror images of what these cameras see.
+
+    Mirroring the world in its x axis (``x -> S x``, ``S = diag(-1, 1, 1)``) and every image
+    left-right (``u -> W - u`` in the continuous pixel coordinates of the module docstring) is
+    an exact symmetry of the OpenCV pinhole projection: ``R' = S R S`` (still a rotation),
+    ``t' = S t``, ``cx' = W - cx``; focal lengths and ``cy`` are unchanged.
+
+    Args:
+        R_cam_from_world: ``(..., 3, 3)``; t_cam_from_world: ``(..., 3)`` (OpenCV).
+        principal_px: ``(..., 2)`` (cx, cy) in pixels.
+        image_width: ``W`` in pixels (a number or broadcastable to ``(...)``).
+
+    Returns:
+        ``(R', t', principal')``; applying it twice gives back the input.
+    """
+    R = torch.as_tensor(R_cam_from_world)
+    t = torch.as_tensor(t_cam_from_world)
+    p = torch.as_tensor(principal_px)
+    s = torch.tensor((-1.0, 1.0, 1.0), dtype=R.dtype, device=R.device)
+    R2 = s[:, None] * R * s  # S R S: row i and column j scaled by s_i s_j
+    t2 = t * s.to(t.dtype)
+    p2 = p.clone()
+    p2[..., 0] = torch.as_tensor(image_width, dtype=p.dtype, device=p.device) - p[..., 0]
+    return R2, t2, p2
 
 
 def camera_centres(R_cam_from_world: torch.Tensor, t_cam_from_world: torch.Tensor) -> torch.Tensor:

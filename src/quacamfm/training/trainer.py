@@ -58,6 +58,7 @@ from torch import nn
 from torch.utils.data import DataLoader
 
 from quacamfm.configs.train import AMP_MODES, TrainConfig, save_config
+from quacamfm.data.co3d import MIRROR_SUFFIX
 from quacamfm.data.collate import collate_poses
 from quacamfm.data.datasets import DatasetSpec, build_dataset
 from quacamfm.data.sampling import VariableNBatchSampler
@@ -137,6 +138,7 @@ def build_train_dataset(cfg: TrainConfig, load_images: bool = True) -> Any:
         crop=d.crop,
         augment=d.augment and load_images,
         min_frames=d.min_frames,
+        **({"mirror": d.mirror} if d.mirror > 0 else {}),
         **({"max_sequences": d.max_sequences} if d.max_sequences is not None else {}),
     )
     if len(ds) == 0:
@@ -421,6 +423,13 @@ class Trainer:
 
     def _cached(self, base: Any) -> tuple[Any, int]:
         cache, backbone = self._frozen_cache(base)
+        if self.cfg.data.mirror > 0:
+            key = str(base[0]["frame_keys"][0]).removesuffix(MIRROR_SUFFIX)
+            if key + MIRROR_SUFFIX not in cache:
+                raise ValueError(
+                    f"data.mirror={self.cfg.data.mirror} but the feature cache {cache.path} has "
+                    f"no mirrored frames (no {key + MIRROR_SUFFIX!r}): it was built without "
+                    "mirroring; give a new feature_cache_dir")
         return CachedFeatureDataset(base, cache), int(backbone.feat_dim)
 
     def _state(self) -> dict[str, Any]:
