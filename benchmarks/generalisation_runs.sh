@@ -408,3 +408,59 @@ for name in ("apple", "fox"):  # version 2.2 against 2.1, then the lens input ag
         print(name, x[0], y[0], f"{a.mean():.1f} / {b.mean():.1f}", (a > b).sum(),
               (a < b).sum(), f"sign-flip p {sign_flip_p(a - b):.2g}")
 PY
+# 15. the mirror lever (docs/generalisation/mirror.md), on a fresh checkout (data regenerated
+#     from sections 13 and 12's commands): Arc16k's command with data.mirror=0.5 (half the
+#     training items are the left-right mirror images of their scenes, with the mirrored
+#     cameras; its own feature cache holds both crops of every frame; MirrorArc16k), and Arc16k
+#     itself re-run at the same seed as its control (it should reproduce its recorded figures),
+#     one thread each, side by side; and the no-motion floor (method `static`)
+quacamfm synth data/synth_arc --preset proc_arc --seed 1 --workers 2
+quacamfm synth data/synth_proc --preset proc --seed 0 --workers 1 --categories heldout_object
+ARC="--preset cpu_proc --data data/synth_arc --set feature_cache_dir=data/feature_cache_arc \
+  --set data.n_range=[3,12]"
+OMP_NUM_THREADS=1 quacamfm train $ARC --out runs/v22_arc &
+OMP_NUM_THREADS=1 quacamfm train $ARC --set data.mirror=0.5 \
+  --set feature_cache_dir=data/feature_cache_arc_mirror --out runs/v22_arc_mirror &
+wait
+# every model on the held-out style (100 items), the version 2.2 test split (25 sequences per
+# capture type), 20 subsets of each real set (the first five, the protocol's, linked into
+# out/gen_x/LABEL), and its memorisation gap (200 training sequences)
+evm() {
+  local label=$1 run=$2 s
+  OMP_NUM_THREADS=1 PYTHONPATH=src python benchmarks/generalisation.py --out out/gen_x/$label \
+    --method "$label=$run" --sets heldout --max-sequences 100
+  OMP_NUM_THREADS=1 PYTHONPATH=src python benchmarks/generalisation.py --out out/gen_x20/$label \
+    --method "$label=$run" --sets apple,fox --draws 20
+  for s in 0 1 2 3 4; do
+    ln -sfn "$PWD/out/gen_x20/$label/apple_seed$s" out/gen_x/$label/apple_seed$s
+    ln -sfn "$PWD/out/gen_x20/$label/fox_seed$s" out/gen_x/$label/fox_seed$s
+  done
+  OMP_NUM_THREADS=1 quacamfm eval --method $label=$run --data synthetic:data/synth_arc:seen \
+    --frames 10 --max-sequences 25 --protocol posediffusion --no-plots \
+    --out out/gen_x/$label/v22test
+  PYTHONPATH=src python benchmarks/generalisation.py report out/gen_x/$label --out out/gen_x/$label
+}
+evm Static static
+evm Arc16k quacamfm:runs/v22_arc &
+evm MirrorArc16k quacamfm:runs/v22_arc_mirror &
+wait
+for m in Arc16k=runs/v22_arc MirrorArc16k=runs/v22_arc_mirror; do
+  OMP_NUM_THREADS=1 QUACAMFM_DATA=data/synth_arc PYTHONPATH=src \
+    python benchmarks/diagnostics/train_eval.py ${m#*=} data/feature_cache_arc
+done
+python benchmarks/generalisation_paired.py out/gen_x/MirrorArc16k out/gen_x/Arc16k \
+  --sets heldout,v22test --out docs/generalisation/paired_mirrorarc16k_arc16k.md
+python benchmarks/generalisation_paired.py out/gen_x20/MirrorArc16k out/gen_x20/Arc16k \
+  --subsets apple,fox --out docs/generalisation/mirror/subsets_mirrorarc16k_arc16k.md
+PYTHONPATH=src python benchmarks/generalisation.py report out/gen_x/{Static,Arc16k,MirrorArc16k} \
+  --out docs/generalisation/mirror
+PYTHONPATH=src python benchmarks/generalisation.py report \
+  out/gen_x20/{Static,Arc16k,MirrorArc16k} --out docs/generalisation/mirror/draws20
+# where the relative rotations go wrong (size against axis), 20 items of each set
+for m in static quacamfm:runs/v22_arc quacamfm:runs/v22_arc_mirror; do
+  for spec in synthetic:data/synth_proc:unseen photos:/work/shared/data/real/co3d_apple/images \
+    photos:/work/shared/data/real/fox/images; do
+    OMP_NUM_THREADS=1 PYTHONPATH=src python benchmarks/diagnostics/angle_bias.py $m $spec \
+      --items 20 --seeds 0-19
+  done
+done

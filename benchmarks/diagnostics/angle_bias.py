@@ -5,10 +5,12 @@
 
 ``METHOD`` is a method spec of ``quacamfm eval`` (``quacamfm:RUN``, ``static``, ...), ``SPEC``
 a dataset spec (``synthetic:data/synth_proc:unseen``, ``photos:FOLDER``; photo folders are one
-item per ``--seeds`` draw). For the first hypothesis (the method's default steps, sampling seed
+item per ``--seeds`` draw; the first items of a synthetic split are its first categories). For
+the first hypothesis (the method's default steps, sampling seed
 = the item's index) of each of the first ``--items`` protocol items, over all camera pairs
 (``i < j``): the true and predicted relative rotation angles (median, degrees), their ratio,
-their Spearman rank correlation; RRA@15; the share of pairs whose predicted angle is within
+their Spearman rank correlation; RRA@15 pooled over the pairs (not the tables'
+per-category mean); the share of pairs whose predicted angle is within
 15 degrees of the true one ("size right"), and among those the share also within 15 degrees
 overall ("axis right too"). A model that only gets the size wrong has a low first share and a
 high second one. Describes; nothing is tuned on it.
@@ -42,7 +44,7 @@ def main() -> None:
         items += [ds[k] for k in range(min(len(ds), a.items - len(items)))]
         if len(items) >= a.items:
             break
-    true_ang, pred_ang, err = [], [], []
+    true_ang, pred_ang, err, missing = [], [], [], []
     for k, item in enumerate(items):
         p = pred.predict(item, 1, torch.Generator().manual_seed(k))
         Rp, tp = p.R_cam_from_world[0].double(), p.t_cam_from_world[0].double()
@@ -51,14 +53,22 @@ def main() -> None:
         i, j = pair_indices(len(Rg))
         true_ang.append(rotation_angle_deg(Rg[j] @ Rg[i].transpose(-1, -2)))
         pred_ang.append(rotation_angle_deg(Rp[j] @ Rp[i].transpose(-1, -2)))
-        err.append(pairwise_errors(Rp, tp, Rg, tg)[0])
+        valid = p.valid[0]
+        ok = valid[i] & valid[j]  # pairs with a missing camera are left out (counted)
+        true_ang[-1], pred_ang[-1] = true_ang[-1][ok], pred_ang[-1][ok]
+        err.append(pairwise_errors(Rp, tp, Rg, tg, valid=valid)[0][ok])
+        missing.append(int((~ok).sum()))
     g, q, e = (torch.cat(x).numpy() for x in (true_ang, pred_ang, err))
     size_ok = np.abs(q - g) < 15
-    rho = spearmanr(g, q).statistic if np.ptp(q) > 1e-6 else float("nan")  # ties: none
+    # Spearman is undefined for a constant prediction (static)
+    rho = spearmanr(g, q).statistic if np.ptp(q) > 1e-6 else float("nan")
     print(f"{a.method} on {a.spec}: {len(items)} items of {a.frames} frames, {len(g)} pairs")
     print(f"  median angle: true {np.median(g):.1f}, predicted {np.median(q):.1f} "
           f"(ratio {np.median(q) / max(np.median(g), 1e-9):.2f}); Spearman {rho:.2f}")
-    print(f"  RRA@15 {100 * np.mean(e < 15):.1f}; size right {100 * size_ok.mean():.1f}; "
+    if sum(missing):
+        print(f"  {sum(missing)} pairs with a missing camera left out of what follows")
+    print(f"  RRA@15 (pooled over pairs) {100 * np.mean(e < 15):.1f}; "
+          f"size right {100 * size_ok.mean():.1f}; "
           f"axis right too {100 * np.mean(e[size_ok] < 15) if size_ok.any() else 0:.1f}")
 
 

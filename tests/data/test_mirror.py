@@ -42,19 +42,25 @@ def test_mirror_x_projects_the_mirrored_world_to_the_mirrored_pixels():
     R3, t3, p3 = mirror_x(R2, t2, p2, W)
     assert torch.allclose(R3, R) and torch.allclose(t3, t) and torch.allclose(p3, p)
     assert p[0, 0] == 37.0
+    with pytest.raises(ValueError, match="one batch shape"):
+        mirror_x(R, t[:2], p, W)
 
 
-def _train(root, mirror, load_images=True):
+def _train(root, mirror, load_images=True, **options):
     return build_dataset(f"synthetic:{root}:seen", "train", 4, image_size=32,
-                         load_images=load_images, seed=3, **({"mirror": mirror} if mirror else {}))
+                         load_images=load_images, seed=3,
+                         **({"mirror": mirror} if mirror else {}), **options)
 
 
 def test_mirrored_item_is_the_flipped_images_and_mirrored_cameras(synth_root):
-    plain, always = _train(synth_root, 0.0), _train(synth_root, 1.0)
+    # jittered crops, so that the principal points are off the crop centre
+    plain = _train(synth_root, 0.0, augment=True)
+    always = _train(synth_root, 1.0, augment=True)
     a, b = plain[1], always[1]
-    # the same frames, drawn as without mirroring
+    assert (a["principal_px"][:, 0] - 16.0).abs().max() > 0.5
+    # the same frames and augmentation draws as without mirroring
     assert b["frame_keys"] == [k + MIRROR_SUFFIX for k in a["frame_keys"]]
-    assert torch.equal(b["images"], torch.flip(a["images"], dims=[-1]))
+    assert torch.allclose(b["images"], torch.flip(a["images"], dims=[-1]), atol=1e-6)
     Ra, ta = a["R_cam_from_world"].double(), a["t_cam_from_world"].double()
     Rb, tb = b["R_cam_from_world"].double(), b["t_cam_from_world"].double()
     # canonical frames commute with the mirror: S R S, S t
@@ -112,3 +118,6 @@ def test_training_with_mirror_caches_both_and_refuses_a_plain_cache(synth_root, 
     assert len(both) == 2 * len(plain)
     with pytest.raises(ValueError, match="no mirrored frames"):
         Trainer(cfg("cache_p", "run_x", 0.5)).fit()
+    # a plain run would standardise with statistics over the mirrored frames too
+    with pytest.raises(ValueError, match="holds mirrored frames"):
+        Trainer(cfg("cache_m", "run_y", 0.0)).fit()

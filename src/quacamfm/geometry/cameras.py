@@ -80,6 +80,11 @@ def mirror_x(
     R = torch.as_tensor(R_cam_from_world)
     t = torch.as_tensor(t_cam_from_world)
     p = torch.as_tensor(principal_px)
+    if R.shape[-2:] != (3, 3) or t.shape[-1:] != (3,) or p.shape[-1:] != (2,) or not (
+            R.shape[:-2] == t.shape[:-1] == p.shape[:-1]):
+        raise ValueError(f"mirror_x needs R (..., 3, 3), t (..., 3) and principal_px (..., 2) "
+                         f"with one batch shape, got {tuple(R.shape)}, {tuple(t.shape)} and "
+                         f"{tuple(p.shape)}")
     s = torch.tensor((-1.0, 1.0, 1.0), dtype=R.dtype, device=R.device)
     R2 = s[:, None] * R * s  # S R S: row i and column j scaled by s_i s_j
     t2 = t * s.to(t.dtype)

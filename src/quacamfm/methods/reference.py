@@ -80,8 +80,11 @@ class StaticPredictor(Predictor):
 
     The floor of "no motion": every predicted relative rotation is the identity, so its RRA@k
     is the share of true camera pairs less than k degrees apart (high on captures that barely
-    turn, zero on wide orbits). Its relative translations have zero length, which the metrics
-    score as the worst case: it claims nothing about translation."""
+    turn, zero on wide orbits). Its relative translations have zero length, which the
+    PoseDiffusion protocol scores as the worst case (RTA and AUC 0); under the RelPose++
+    protocol the alignment maps all its centres to the true centroid, so its camera-centre
+    accuracy is the share of cameras within the threshold of that centroid (0 on orbits, not
+    on captures that move little)."""
 
     name = "static"
 
@@ -121,7 +124,7 @@ RANDOM = MethodSpec(
 STATIC = MethodSpec(
     name="static",
     description="every camera at one pose (the no-motion floor: RRA@k is the share of true "
-                "pairs within k degrees; translations score worst)",
+                "pairs within k degrees; RTA and AUC 0)",
     build=lambda ctx: StaticPredictor(ctx.device),
     deterministic=True,
 )

@@ -8,7 +8,9 @@ On disk a cache is a directory (written atomically: a temporary directory rename
                           normalisation, scales, grid, feat_dim), image size, crop mode,
                           dataset root, number of frames, dtype, format version
 
-Frame keys are ``"category/sequence_name/frame_number"`` (the shared data interface).
+Frame keys are ``"category/sequence_name/frame_number"`` (the shared data interface); a cache
+built for mirror augmentation (``data.mirror``) also holds every frame's mirrored crop under the
+key followed by ``"|mirror"`` (``quacamfm.data.co3d.MIRROR_SUFFIX``).
 """
 
 from __future__ import annotations

@@ -419,17 +419,28 @@ class Trainer:
         barrier()
         if not self.dist.is_main:
             cache = FeatureCache.open(path, backbone=backbone)
+        self._check_mirrored(cache)
         return cache, backbone
+
+    def _check_mirrored(self, cache: FeatureCache) -> None:
+        """A cache holds mirrored crops exactly when ``data.mirror`` is on: without them a
+        mirror run would fail at its first mirrored item, and with them a plain run would
+        standardise its features with statistics over mirrored frames too."""
+        mirrored = any(k.endswith(MIRROR_SUFFIX) for k in cache.index)
+        on = self.cfg.data.mirror > 0
+        if on and not mirrored:
+            raise ValueError(
+                f"data.mirror={self.cfg.data.mirror} but the feature cache {cache.path} has no "
+                f"mirrored frames (no '...{MIRROR_SUFFIX}' keys): it was built without "
+                "mirroring; give a new feature_cache_dir")
+        if mirrored and not on:
+            raise ValueError(
+                f"the feature cache {cache.path} holds mirrored frames (built with data.mirror "
+                "> 0), and its standardisation statistics cover them: give data.mirror as it "
+                "was built, or a feature_cache_dir built without mirroring")
 
     def _cached(self, base: Any) -> tuple[Any, int]:
         cache, backbone = self._frozen_cache(base)
-        if self.cfg.data.mirror > 0:
-            key = str(base[0]["frame_keys"][0]).removesuffix(MIRROR_SUFFIX)
-            if key + MIRROR_SUFFIX not in cache:
-                raise ValueError(
-                    f"data.mirror={self.cfg.data.mirror} but the feature cache {cache.path} has "
-                    f"no mirrored frames (no {key + MIRROR_SUFFIX!r}): it was built without "
-                    "mirroring; give a new feature_cache_dir")
         return CachedFeatureDataset(base, cache), int(backbone.feat_dim)
 
     def _state(self) -> dict[str, Any]:
