@@ -413,7 +413,8 @@ PY
 #     training items are the left-right mirror images of their scenes, with the mirrored
 #     cameras; its own feature cache holds both crops of every frame; MirrorArc16k), and Arc16k
 #     itself re-run at the same seed as its control (it should reproduce its recorded figures),
-#     one thread each, side by side; and the no-motion floor (method `static`)
+#     one thread each, side by side; then both again with --seed 1 (the caches exist now); and
+#     the no-motion floor (method `static`)
 quacamfm synth data/synth_arc --preset proc_arc --seed 1 --workers 2
 quacamfm synth data/synth_proc --preset proc --seed 0 --workers 1 --categories heldout_object
 ARC="--preset cpu_proc --data data/synth_arc --set feature_cache_dir=data/feature_cache_arc \
@@ -421,6 +422,10 @@ ARC="--preset cpu_proc --data data/synth_arc --set feature_cache_dir=data/featur
 OMP_NUM_THREADS=1 quacamfm train $ARC --out runs/v22_arc &
 OMP_NUM_THREADS=1 quacamfm train $ARC --set data.mirror=0.5 \
   --set feature_cache_dir=data/feature_cache_arc_mirror --out runs/v22_arc_mirror &
+wait
+OMP_NUM_THREADS=1 quacamfm train $ARC --seed 1 --out runs/v22_arc_seed1 &
+OMP_NUM_THREADS=1 quacamfm train $ARC --set data.mirror=0.5 --seed 1 \
+  --set feature_cache_dir=data/feature_cache_arc_mirror --out runs/v22_arc_mirror_seed1 &
 wait
 # every model on the held-out style (100 items), the version 2.2 test split (25 sequences per
 # capture type), 20 subsets of each real set (the first five, the protocol's, linked into
@@ -444,18 +449,44 @@ evm Static static
 evm Arc16k quacamfm:runs/v22_arc &
 evm MirrorArc16k quacamfm:runs/v22_arc_mirror &
 wait
-for m in Arc16k=runs/v22_arc MirrorArc16k=runs/v22_arc_mirror; do
+evm Arc16kSeed1 quacamfm:runs/v22_arc_seed1 &
+evm MirrorArc16kSeed1 quacamfm:runs/v22_arc_mirror_seed1 &
+wait
+# memorisation: 200 training sequences, plain crops (the plain cache serves both runs: the
+# mirror run's standardisation statistics are in its checkpoint)
+for run in v22_arc v22_arc_mirror v22_arc_seed1 v22_arc_mirror_seed1; do
   OMP_NUM_THREADS=1 QUACAMFM_DATA=data/synth_arc PYTHONPATH=src \
-    python benchmarks/diagnostics/train_eval.py ${m#*=} data/feature_cache_arc
+    python benchmarks/diagnostics/train_eval.py runs/$run data/feature_cache_arc
 done
-python benchmarks/generalisation_paired.py out/gen_x/MirrorArc16k out/gen_x/Arc16k \
-  --sets heldout,v22test --out docs/generalisation/paired_mirrorarc16k_arc16k.md
-python benchmarks/generalisation_paired.py out/gen_x20/MirrorArc16k out/gen_x20/Arc16k \
-  --subsets apple,fox --out docs/generalisation/mirror/subsets_mirrorarc16k_arc16k.md
-PYTHONPATH=src python benchmarks/generalisation.py report out/gen_x/{Static,Arc16k,MirrorArc16k} \
-  --out docs/generalisation/mirror
+for pair in MirrorArc16k:Arc16k MirrorArc16kSeed1:Arc16kSeed1; do
+  n=$(echo ${pair%%:*}_${pair#*:} | tr A-Z a-z)
+  python benchmarks/generalisation_paired.py out/gen_x/${pair%%:*} out/gen_x/${pair#*:} \
+    --sets heldout,v22test --out docs/generalisation/paired_$n.md
+  python benchmarks/generalisation_paired.py out/gen_x20/${pair%%:*} out/gen_x20/${pair#*:} \
+    --subsets apple,fox --out docs/generalisation/mirror/subsets_$n.md
+done
 PYTHONPATH=src python benchmarks/generalisation.py report \
-  out/gen_x20/{Static,Arc16k,MirrorArc16k} --out docs/generalisation/mirror/draws20
+  out/gen_x/{Static,Arc16k,Arc16kSeed1,MirrorArc16k,MirrorArc16kSeed1} --out docs/generalisation/mirror
+PYTHONPATH=src python benchmarks/generalisation.py report \
+  out/gen_x20/{Static,Arc16k,Arc16kSeed1,MirrorArc16k,MirrorArc16kSeed1} \
+  --out docs/generalisation/mirror/draws20
+# the mirror lever pooled over the two seeds a side (each subset's mean over the seeds)
+python - <<'PY'
+import sys
+from pathlib import Path
+import numpy as np
+sys.path.insert(0, "benchmarks")
+from generalisation_paired import _subset_rra, sign_flip_p
+def pooled(labels, name):
+    runs = [_subset_rra(Path("out/gen_x20") / label, name) for label in labels]
+    seeds = sorted(set.intersection(*[set(r) for r in runs]))
+    return np.array([[r[k][0] for k in seeds] for r in runs]).mean(0)
+for name in ("apple", "fox"):
+    a = pooled(["MirrorArc16k", "MirrorArc16kSeed1"], name)
+    b = pooled(["Arc16k", "Arc16kSeed1"], name)
+    print(name, f"{a.mean():.1f} / {b.mean():.1f}", (a > b).sum(), (a < b).sum(),
+          f"sign-flip p {sign_flip_p(a - b):.2g}")
+PY
 # where the relative rotations go wrong (size against axis), 20 items of each set
 for m in static quacamfm:runs/v22_arc quacamfm:runs/v22_arc_mirror; do
   for spec in synthetic:data/synth_proc:unseen photos:/work/shared/data/real/co3d_apple/images \
