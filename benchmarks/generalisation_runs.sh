@@ -390,24 +390,10 @@ for pair in FocalArc16k:Arc16k FocalArc16k:Arc16kSeed1 FocalArc16kSeed1:Arc16kSe
     --subsets apple,fox \
     --out docs/generalisation/focal/subsets_$(echo ${pair%%:*}_${pair#*:} | tr A-Z a-z).md
 done
-# the capture lever pooled over the two seeds a side (each subset's mean over the seeds)
-python - <<'PY'
-import sys
-from pathlib import Path
-import numpy as np
-sys.path.insert(0, "benchmarks")
-from generalisation_paired import _subset_rra, sign_flip_p
-def pooled(labels, name):
-    runs = [_subset_rra(Path("out/gen_x20") / label, name) for label in labels]
-    seeds = sorted(set.intersection(*[set(r) for r in runs]))
-    return np.array([[r[k][0] for k in seeds] for r in runs]).mean(0)
-for name in ("apple", "fox"):  # version 2.2 against 2.1, then the lens input against none
-    for x, y in ((["Arc16k", "Arc16kSeed1"], ["Deform16k", "Deform16kSeed1"]),
-                 (["FocalArc16k", "FocalArc16kSeed1"], ["Arc16k", "Arc16kSeed1"])):
-        a, b = pooled(x, name), pooled(y, name)
-        print(name, x[0], y[0], f"{a.mean():.1f} / {b.mean():.1f}", (a > b).sum(),
-              (a < b).sum(), f"sign-flip p {sign_flip_p(a - b):.2g}")
-PY
+# the capture lever pooled over the two seeds a side (each subset's mean over the seeds), then
+# the lens input against none
+python benchmarks/generalisation_pooled.py Arc16k,Arc16kSeed1 Deform16k,Deform16kSeed1
+python benchmarks/generalisation_pooled.py FocalArc16k,FocalArc16kSeed1 Arc16k,Arc16kSeed1
 # 15. the mirror lever (docs/generalisation/mirror.md), on a fresh checkout (data regenerated
 #     from sections 13 and 12's commands): Arc16k's command with data.mirror=0.5 (half the
 #     training items are the left-right mirror images of their scenes, with the mirrored
@@ -471,22 +457,7 @@ PYTHONPATH=src python benchmarks/generalisation.py report \
   out/gen_x20/{Static,Arc16k,Arc16kSeed1,MirrorArc16k,MirrorArc16kSeed1} \
   --out docs/generalisation/mirror/draws20
 # the mirror lever pooled over the two seeds a side (each subset's mean over the seeds)
-python - <<'PY'
-import sys
-from pathlib import Path
-import numpy as np
-sys.path.insert(0, "benchmarks")
-from generalisation_paired import _subset_rra, sign_flip_p
-def pooled(labels, name):
-    runs = [_subset_rra(Path("out/gen_x20") / label, name) for label in labels]
-    seeds = sorted(set.intersection(*[set(r) for r in runs]))
-    return np.array([[r[k][0] for k in seeds] for r in runs]).mean(0)
-for name in ("apple", "fox"):
-    a = pooled(["MirrorArc16k", "MirrorArc16kSeed1"], name)
-    b = pooled(["Arc16k", "Arc16kSeed1"], name)
-    print(name, f"{a.mean():.1f} / {b.mean():.1f}", (a > b).sum(), (a < b).sum(),
-          f"sign-flip p {sign_flip_p(a - b):.2g}")
-PY
+python benchmarks/generalisation_pooled.py MirrorArc16k,MirrorArc16kSeed1 Arc16k,Arc16kSeed1
 # where the relative rotations go wrong (size against axis), 20 items of each set
 for m in static quacamfm:runs/v22_arc quacamfm:runs/v22_arc_mirror; do
   for spec in synthetic:data/synth_proc:unseen photos:/work/shared/data/real/co3d_apple/images \

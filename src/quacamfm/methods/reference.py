@@ -18,13 +18,14 @@ from .spec import MethodSpec
 __all__ = ["OraclePredictor", "RandomPredictor", "StaticPredictor", "ORACLE", "RANDOM", "STATIC"]
 
 
-class OraclePredictor(Predictor):
-    """Ground truth passed through the model's output conversions (sanity check: 100 on every
-    metric). The canonical targets are converted to XYZW quaternions (with a random sign per
-    camera drawn from the generator, to exercise the double cover) and back via
-    :func:`state_to_poses`, in float32, K times."""
+class _ReferencePredictor(Predictor):
+    """What the reference methods share: no backbone, no flow; :meth:`poses` gives the K
+    hypotheses of every camera, all valid, and ``predict`` times it."""
 
-    name = "oracle"
+    def poses(self, item: dict[str, Any], k: int,
+              generator: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(R (K, N, 3, 3), t (K, N, 3))`` ``cam_from_world`` of the item's cameras."""
+        raise NotImplementedError
 
     def predict(
         self, item: dict[str, Any], num_hypotheses: int, generator: torch.Generator,
@@ -33,21 +34,34 @@ class OraclePredictor(Predictor):
         k = check_num_hypotheses(num_hypotheses)
         self.check_record(record)
         timer = Timer(self.device)
+        with timer.section("total"):
+            R, t = self.poses(item, k, generator)
+        extra = {"time_backbone_s": 0.0, "time_flow_s": 0.0, "time_total_s": timer.parts["total"]}
+        return Prediction(R, t, torch.ones(R.shape[:2], dtype=torch.bool), extra)
+
+
+class OraclePredictor(_ReferencePredictor):
+    """Ground truth passed through the model's output conversions (sanity check: 100 on every
+    metric). The canonical targets are converted to XYZW quaternions (with a random sign per
+    camera drawn from the generator, to exercise the double cover) and back via
+    :func:`state_to_poses`, in float32, K times."""
+
+    name = "oracle"
+
+    def poses(self, item: dict[str, Any], k: int,
+              generator: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
         if "R_cam_from_world" not in item or "t_cam_from_world" not in item:
             raise ValueError("method 'oracle' needs the ground truth of every camera (e.g. "
                              "gt_cameras.npz or transforms.json covering every photo)")
-        with timer.section("total"):
-            R = torch.as_tensor(item["R_cam_from_world"], dtype=torch.float32)
-            t = torch.as_tensor(item["t_cam_from_world"], dtype=torch.float32)
-            q = rotmat_to_quat(R)  # (N, 4) XYZW
-            n = q.shape[0]
-            sign = torch.randint(0, 2, (k, n, 1), generator=generator).float() * 2 - 1
-            Rk, tk = state_to_poses(q[None] * sign, t[None].expand(k, n, 3).clone())
-        extra = {"time_backbone_s": 0.0, "time_flow_s": 0.0, "time_total_s": timer.parts["total"]}
-        return Prediction(Rk, tk, torch.ones(k, n, dtype=torch.bool), extra)
+        R = torch.as_tensor(item["R_cam_from_world"], dtype=torch.float32)
+        t = torch.as_tensor(item["t_cam_from_world"], dtype=torch.float32)
+        q = rotmat_to_quat(R)  # (N, 4) XYZW
+        n = q.shape[0]
+        sign = torch.randint(0, 2, (k, n, 1), generator=generator).float() * 2 - 1
+        return state_to_poses(q[None] * sign, t[None].expand(k, n, 3).clone())
 
 
-class RandomPredictor(Predictor):
+class RandomPredictor(_ReferencePredictor):
     """Poses drawn from the flow prior (``q0 = Exp(theta0)``, ``theta0 ~ N(0, rot_std^2 I)``,
     ``tau0 ~ N(0, trans_std^2 I)``) with the caller's generator: chance level."""
 
@@ -59,22 +73,13 @@ class RandomPredictor(Predictor):
         self.prior = PosePrior(rot_std=rot_std, trans_std=trans_std)
         self.config = {"method": "random", "rot_std": rot_std, "trans_std": trans_std}
 
-    def predict(
-        self, item: dict[str, Any], num_hypotheses: int, generator: torch.Generator,
-        record: bool = False,
-    ) -> Prediction:
-        k = check_num_hypotheses(num_hypotheses)
-        self.check_record(record)
-        n = num_frames(item)
-        timer = Timer(self.device)
-        with timer.section("total"):
-            q, tau = self.prior.sample((k, n), generator=generator)
-            R, t = state_to_poses(q, tau)
-        extra = {"time_backbone_s": 0.0, "time_flow_s": 0.0, "time_total_s": timer.parts["total"]}
-        return Prediction(R, t, torch.ones(k, n, dtype=torch.bool), extra)
+    def poses(self, item: dict[str, Any], k: int,
+              generator: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
+        q, tau = self.prior.sample((k, num_frames(item)), generator=generator)
+        return state_to_poses(q, tau)
 
 
-class StaticPredictor(Predictor):
+class StaticPredictor(_ReferencePredictor):
     """Every camera at one pose: identity ``cam_from_world`` rotation and zero translation,
     K identical hypotheses, no input read but the frame count.
 
@@ -92,19 +97,10 @@ class StaticPredictor(Predictor):
         super().__init__(device)
         self.config = {"method": "static"}
 
-    def predict(
-        self, item: dict[str, Any], num_hypotheses: int, generator: torch.Generator,
-        record: bool = False,
-    ) -> Prediction:
-        k = check_num_hypotheses(num_hypotheses)
-        self.check_record(record)
+    def poses(self, item: dict[str, Any], k: int,
+              generator: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
         n = num_frames(item)
-        timer = Timer(self.device)
-        with timer.section("total"):
-            R = torch.eye(3).expand(k, n, 3, 3).clone()
-            t = torch.zeros(k, n, 3)
-        extra = {"time_backbone_s": 0.0, "time_flow_s": 0.0, "time_total_s": timer.parts["total"]}
-        return Prediction(R, t, torch.ones(k, n, dtype=torch.bool), extra)
+        return torch.eye(3).expand(k, n, 3, 3).clone(), torch.zeros(k, n, 3)
 
 
 ORACLE = MethodSpec(
