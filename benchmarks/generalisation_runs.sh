@@ -399,8 +399,8 @@ python benchmarks/generalisation_pooled.py FocalArc16k,FocalArc16kSeed1 Arc16k,A
 #     training items are the left-right mirror images of their scenes, with the mirrored
 #     cameras; its own feature cache holds both crops of every frame; MirrorArc16k), and Arc16k
 #     itself re-run at the same seed as its control (it should reproduce its recorded figures),
-#     one thread each, side by side; then both again with --seed 1 (the caches exist now); and
-#     the no-motion floor (method `static`)
+#     one thread each, side by side; then both again with --seed 1 and with --seed 2 (the
+#     caches exist now); and the no-motion floor (method `static`)
 quacamfm synth data/synth_arc --preset proc_arc --seed 1 --workers 2
 quacamfm synth data/synth_proc --preset proc --seed 0 --workers 1 --categories heldout_object
 ARC="--preset cpu_proc --data data/synth_arc --set feature_cache_dir=data/feature_cache_arc \
@@ -412,6 +412,10 @@ wait
 OMP_NUM_THREADS=1 quacamfm train $ARC --seed 1 --out runs/v22_arc_seed1 &
 OMP_NUM_THREADS=1 quacamfm train $ARC --set data.mirror=0.5 --seed 1 \
   --set feature_cache_dir=data/feature_cache_arc_mirror --out runs/v22_arc_mirror_seed1 &
+wait
+OMP_NUM_THREADS=1 quacamfm train $ARC --seed 2 --out runs/v22_arc_seed2 &
+OMP_NUM_THREADS=1 quacamfm train $ARC --set data.mirror=0.5 --seed 2 \
+  --set feature_cache_dir=data/feature_cache_arc_mirror --out runs/v22_arc_mirror_seed2 &
 wait
 # every model on the held-out style (100 items), the version 2.2 test split (25 sequences per
 # capture type), 20 subsets of each real set (the first five, the protocol's, linked into
@@ -438,13 +442,17 @@ wait
 evm Arc16kSeed1 quacamfm:runs/v22_arc_seed1 &
 evm MirrorArc16kSeed1 quacamfm:runs/v22_arc_mirror_seed1 &
 wait
+evm Arc16kSeed2 quacamfm:runs/v22_arc_seed2 &
+evm MirrorArc16kSeed2 quacamfm:runs/v22_arc_mirror_seed2 &
+wait
 # memorisation: 200 training sequences, plain crops (the plain cache serves both runs: the
 # mirror run's standardisation statistics are in its checkpoint)
-for run in v22_arc v22_arc_mirror v22_arc_seed1 v22_arc_mirror_seed1; do
+for run in v22_arc v22_arc_mirror v22_arc_seed1 v22_arc_mirror_seed1 v22_arc_seed2 \
+  v22_arc_mirror_seed2; do
   OMP_NUM_THREADS=1 QUACAMFM_DATA=data/synth_arc PYTHONPATH=src \
     python benchmarks/diagnostics/train_eval.py runs/$run data/feature_cache_arc
 done
-for pair in MirrorArc16k:Arc16k MirrorArc16kSeed1:Arc16kSeed1; do
+for pair in MirrorArc16k:Arc16k MirrorArc16kSeed1:Arc16kSeed1 MirrorArc16kSeed2:Arc16kSeed2; do
   n=$(echo ${pair%%:*}_${pair#*:} | tr A-Z a-z)
   python benchmarks/generalisation_paired.py out/gen_x/${pair%%:*} out/gen_x/${pair#*:} \
     --sets heldout,v22test --out docs/generalisation/paired_$n.md
@@ -452,12 +460,15 @@ for pair in MirrorArc16k:Arc16k MirrorArc16kSeed1:Arc16kSeed1; do
     --subsets apple,fox --out docs/generalisation/mirror/subsets_$n.md
 done
 PYTHONPATH=src python benchmarks/generalisation.py report \
-  out/gen_x/{Static,Arc16k,Arc16kSeed1,MirrorArc16k,MirrorArc16kSeed1} --out docs/generalisation/mirror
+  out/gen_x/{Static,Arc16k,Arc16kSeed1,Arc16kSeed2,MirrorArc16k,MirrorArc16kSeed1,MirrorArc16kSeed2} \
+  --out docs/generalisation/mirror
 PYTHONPATH=src python benchmarks/generalisation.py report \
-  out/gen_x20/{Static,Arc16k,Arc16kSeed1,MirrorArc16k,MirrorArc16kSeed1} \
+  out/gen_x20/{Static,Arc16k,Arc16kSeed1,Arc16kSeed2,MirrorArc16k,MirrorArc16kSeed1,MirrorArc16kSeed2} \
   --out docs/generalisation/mirror/draws20
-# the mirror lever pooled over the two seeds a side (each subset's mean over the seeds)
+# the mirror lever pooled over the seeds (each subset's mean over the seeds): two a side, three
 python benchmarks/generalisation_pooled.py MirrorArc16k,MirrorArc16kSeed1 Arc16k,Arc16kSeed1
+python benchmarks/generalisation_pooled.py MirrorArc16k,MirrorArc16kSeed1,MirrorArc16kSeed2 \
+  Arc16k,Arc16kSeed1,Arc16kSeed2
 # where the relative rotations go wrong (size against axis), 20 items of each set
 for m in static quacamfm:runs/v22_arc quacamfm:runs/v22_arc_mirror; do
   for spec in synthetic:data/synth_proc:unseen photos:/work/shared/data/real/co3d_apple/images \
