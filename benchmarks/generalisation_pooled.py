@@ -20,9 +20,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from generalisation_paired import _subset_rra, sign_flip_p  # noqa: E402
 
 
-def pooled(root: Path, labels: list[str], name: str, seeds: list[int]) -> np.ndarray:
-    """``(S,)`` the mean over ``labels`` of each subset's RRA@15, for the subset ``seeds``."""
-    runs = [_subset_rra(root / label, name) for label in labels]
+def pooled(runs: list[dict], seeds: list[int]) -> np.ndarray:
+    """``(S,)`` the mean over ``runs`` (``_subset_rra`` of each) of each subset's RRA@15, for
+    the subset ``seeds``."""
     return np.array([[r[k][0] for k in seeds] for r in runs]).mean(0)
 
 
@@ -35,12 +35,12 @@ def main() -> None:
     args = ap.parse_args()
     groups = [args.a.split(","), args.b.split(",")]
     for name in args.sets.split(","):
-        found = [_subset_rra(args.root / label, name) for label in groups[0] + groups[1]]
-        seeds = sorted(set.intersection(*[set(r) for r in found]))
+        runs = [[_subset_rra(args.root / label, name) for label in g] for g in groups]
+        seeds = sorted(set.intersection(*[set(r) for r in runs[0] + runs[1]]))
         if not seeds:
             raise SystemExit(f"no {name} subset seed is shared by {groups[0] + groups[1]} "
                              f"under {args.root}")
-        a, b = (pooled(args.root, g, name, seeds) for g in groups)
+        a, b = (pooled(r, seeds) for r in runs)
         print(f"{name}: {'+'.join(groups[0])} / {'+'.join(groups[1])}, {len(seeds)} subsets: "
               f"{a.mean():.1f} / {b.mean():.1f}, A higher on {(a > b).sum()}, lower on "
               f"{(a < b).sum()}, sign-flip p {sign_flip_p(a - b):.2g}")

@@ -331,16 +331,21 @@ OMP_NUM_THREADS=2 quacamfm train $ARC --set model.focal_input=true --out runs/v2
 # every model of the comparison on the held-out style (100 items), the version 2.1 and 2.2 test
 # splits (25 sequences each) and 20 subsets of each real set (the first five are the protocol's,
 # linked into out/gen_x/LABEL), and its memorisation gap
-evf() {
-  local label=$1 run=$2 data=$3 cache=$4 s
+# evreal LABEL METHOD: the held-out style and the 20 real subsets of a method spec
+evreal() {
+  local label=$1 method=$2 s
   OMP_NUM_THREADS=1 PYTHONPATH=src python benchmarks/generalisation.py --out out/gen_x/$label \
-    --method "$label=quacamfm:$run" --sets heldout --max-sequences 100
+    --method "$label=$method" --sets heldout --max-sequences 100
   OMP_NUM_THREADS=1 PYTHONPATH=src python benchmarks/generalisation.py --out out/gen_x20/$label \
-    --method "$label=quacamfm:$run" --sets apple,fox --draws 20
+    --method "$label=$method" --sets apple,fox --draws 20
   for s in 0 1 2 3 4; do
     ln -sfn "$PWD/out/gen_x20/$label/apple_seed$s" out/gen_x/$label/apple_seed$s
     ln -sfn "$PWD/out/gen_x20/$label/fox_seed$s" out/gen_x/$label/fox_seed$s
   done
+}
+evf() {
+  local label=$1 run=$2 data=$3 cache=$4 v
+  evreal $label quacamfm:$run
   for v in v21test=data/synth_deform v22test=data/synth_arc; do
     [ -f out/gen_x/$label/${v%%=*}/metrics.json ] || OMP_NUM_THREADS=1 quacamfm eval \
       --method $label=quacamfm:$run --data synthetic:${v#*=}:seen --frames 10 --max-sequences 25 \
@@ -421,15 +426,8 @@ wait
 # capture type), 20 subsets of each real set (the first five, the protocol's, linked into
 # out/gen_x/LABEL), and its memorisation gap (200 training sequences)
 evm() {
-  local label=$1 run=$2 s
-  OMP_NUM_THREADS=1 PYTHONPATH=src python benchmarks/generalisation.py --out out/gen_x/$label \
-    --method "$label=$run" --sets heldout --max-sequences 100
-  OMP_NUM_THREADS=1 PYTHONPATH=src python benchmarks/generalisation.py --out out/gen_x20/$label \
-    --method "$label=$run" --sets apple,fox --draws 20
-  for s in 0 1 2 3 4; do
-    ln -sfn "$PWD/out/gen_x20/$label/apple_seed$s" out/gen_x/$label/apple_seed$s
-    ln -sfn "$PWD/out/gen_x20/$label/fox_seed$s" out/gen_x/$label/fox_seed$s
-  done
+  local label=$1 run=$2
+  evreal $label $run
   OMP_NUM_THREADS=1 quacamfm eval --method $label=$run --data synthetic:data/synth_arc:seen \
     --frames 10 --max-sequences 25 --protocol posediffusion --no-plots \
     --out out/gen_x/$label/v22test

@@ -21,8 +21,14 @@ import numpy as np
 import torch
 from scipy.stats import spearmanr
 
-from quacamfm.data.datasets import build_dataset
-from quacamfm.evaluation.metrics import pair_indices, pairwise_errors, rotation_angle_deg
+from focal_sensitivity import protocol_items
+
+from quacamfm.evaluation.metrics import (
+    pair_indices,
+    pairwise_errors,
+    relative_poses,
+    rotation_angle_deg,
+)
 from quacamfm.methods import build_predictor
 
 
@@ -37,13 +43,7 @@ def main() -> None:
     torch.set_num_threads(1)
     pred = build_predictor(a.method)
     size = getattr(pred, "image_size", None) or 224  # reference methods read no pixels
-    lo, _, hi = a.seeds.partition("-")
-    items = []
-    for seed in range(int(lo), int(hi or lo) + 1):
-        ds = build_dataset(a.spec, "test", a.frames, image_size=size, seed=seed)
-        items += [ds[k] for k in range(min(len(ds), a.items - len(items)))]
-        if len(items) >= a.items:
-            break
+    items = protocol_items(a.spec, a.frames, size, a.items, a.seeds)
     true_ang, pred_ang, err, missing = [], [], [], []
     for k, item in enumerate(items):
         p = pred.predict(item, 1, torch.Generator().manual_seed(k))
@@ -51,12 +51,10 @@ def main() -> None:
         Rg = torch.as_tensor(item["R_cam_from_world"], dtype=torch.float64)
         tg = torch.as_tensor(item["t_cam_from_world"], dtype=torch.float64)
         i, j = pair_indices(len(Rg))
-        true_ang.append(rotation_angle_deg(Rg[j] @ Rg[i].transpose(-1, -2)))
-        pred_ang.append(rotation_angle_deg(Rp[j] @ Rp[i].transpose(-1, -2)))
-        valid = p.valid[0]
-        ok = valid[i] & valid[j]  # pairs with a missing camera are left out (counted)
-        true_ang[-1], pred_ang[-1] = true_ang[-1][ok], pred_ang[-1][ok]
-        err.append(pairwise_errors(Rp, tp, Rg, tg, valid=valid)[0][ok])
+        ok = p.valid[0][i] & p.valid[0][j]  # pairs with a missing camera are left out (counted)
+        true_ang.append(rotation_angle_deg(relative_poses(Rg, tg, i, j)[0])[ok])
+        pred_ang.append(rotation_angle_deg(relative_poses(Rp, tp, i, j)[0])[ok])
+        err.append(pairwise_errors(Rp, tp, Rg, tg)[0][ok])
         missing.append(int((~ok).sum()))
     g, q, e = (torch.cat(x).numpy() for x in (true_ang, pred_ang, err))
     size_ok = np.abs(q - g) < 15

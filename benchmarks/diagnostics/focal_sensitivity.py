@@ -21,6 +21,19 @@ from quacamfm.evaluation.metrics import accuracy, pairwise_errors
 from quacamfm.methods import build_predictor
 
 
+def protocol_items(spec: str, frames: int, image_size: int, count: int, seeds: str) -> list:
+    """The first ``count`` protocol test items of ``spec`` over the dataset seeds ``seeds``
+    (``"0"`` or a range ``"0-19"``; a photo folder is one item per seed)."""
+    lo, _, hi = seeds.partition("-")
+    items = []
+    for seed in range(int(lo), int(hi or lo) + 1):
+        ds = build_dataset(spec, "test", frames, image_size=image_size, seed=seed)
+        items += [ds[k] for k in range(min(len(ds), count - len(items)))]
+        if len(items) >= count:
+            break
+    return items
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("run")
@@ -35,13 +48,7 @@ def main() -> None:
     if not getattr(pred.model, "focal_input", False):
         raise SystemExit(f"{a.run} is not focal-conditioned (model.focal_input is false)")
     scales = [float(s) for s in a.scales.split(",")]
-    lo, _, hi = a.seeds.partition("-")
-    items = []
-    for seed in range(int(lo), int(hi or lo) + 1):
-        ds = build_dataset(a.spec, "test", a.frames, image_size=pred.image_size, seed=seed)
-        items += [ds[k] for k in range(min(len(ds), a.items - len(items)))]
-        if len(items) >= a.items:
-            break
+    items = protocol_items(a.spec, a.frames, pred.image_size, a.items, a.seeds)
     rot = {1.0: []} | {s: [] for s in scales}
     change = {s: [] for s in scales}
     for k, item in enumerate(items):

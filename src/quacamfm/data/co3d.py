@@ -590,7 +590,8 @@ class Co3dDataset(Dataset):
             for k in range(len(seq)):
                 img, _ = load_rgb(self.root / seq.image_paths[k])
                 box = self._square_box(seq, k, (img.height, img.width), None)
-                crop = pil_to_tensor(crop_resize(img, box, self.image_size))
-                yield self._frame_key(seq, k), crop
+                key, crop = self._frame_key(seq, k), pil_to_tensor(
+                    crop_resize(img, box, self.image_size))
+                yield key, crop
                 if self.mirror > 0:
-                    yield self._frame_key(seq, k) + MIRROR_SUFFIX, torch.flip(crop, dims=[-1])
+                    yield key + MIRROR_SUFFIX, torch.flip(crop, dims=[-1])
