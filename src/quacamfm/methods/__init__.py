@@ -1,6 +1,7 @@
 """Every pose method in one catalog (:mod:`.catalog`): QuacamFM, QuacamFM-lerp, PoseReg,
-Diffusion, the guided flow, COLMAP, the ``medoid:`` / ``consensus:`` wrappers and the oracle /
-random references. ``predict``, ``eval``, ``bench``, ``demo`` and ``train`` all read it."""
+Diffusion, the guided flow, COLMAP, the ``medoid:`` / ``consensus:`` / ``mirrored:`` wrappers,
+``ensemble:`` and the oracle / random / static references. ``predict``, ``eval``, ``bench``,
+``demo`` and ``train`` all read it."""
 
 from .catalog import (
     CATALOG,

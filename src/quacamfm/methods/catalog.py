@@ -4,7 +4,8 @@ model from a name.
 ``CATALOG`` maps a method name to its :class:`~quacamfm.methods.spec.MethodSpec`. A method
 spec string is ``[LABEL=]NAME[:ARG]`` everywhere (``eval``, ``predict``, ``bench``, ``demo``):
 ``quacamfm:runs/cpu_slerp``, ``Lerp=quacamfm-lerp:runs/cpu_lerp``, ``consensus:quacamfm:RUN``,
-``quacamfm-guided:RUN,last=10``, ``colmap``, ``oracle``. ``quacamfm methods`` lists the catalog.
+``quacamfm-guided:RUN,last=10``, ``consensus:ensemble:quacamfm:RUN_A+quacamfm:RUN_B``,
+``colmap``, ``oracle``. ``quacamfm methods`` lists the catalog.
 
 Adding a method: write ``quacamfm/methods/<name>.py`` with a ``MethodSpec`` (its predictor, and
 its model class if it learns) and add it to :data:`CATALOG` below.
@@ -40,7 +41,7 @@ from .quacamfm import QUACAMFM, QUACAMFM_LERP
 from .reference import ORACLE, RANDOM, STATIC
 from .sfm import SFM
 from .spec import BuildContext, MethodSpec
-from .wrappers import CONSENSUS, MEDOID
+from .wrappers import CONSENSUS, ENSEMBLE, MEDOID, MIRRORED
 
 __all__ = [
     "CATALOG",
@@ -59,8 +60,8 @@ __all__ = [
 
 #: method name -> spec, in the order ``quacamfm methods`` lists them
 CATALOG: dict[str, MethodSpec] = {s.name: s for s in (
-    QUACAMFM, QUACAMFM_LERP, POSEREG, DIFFUSION, GUIDED, SFM, COLMAP, MEDOID, CONSENSUS,
-    ORACLE, RANDOM, STATIC,
+    QUACAMFM, QUACAMFM_LERP, POSEREG, DIFFUSION, GUIDED, SFM, COLMAP, MEDOID, CONSENSUS, ENSEMBLE,
+    MIRRORED, ORACLE, RANDOM, STATIC,
 )}
 
 
@@ -117,6 +118,16 @@ def parse_method_spec(spec: str) -> tuple[str, str, str | None]:
     if label is None:
         label = name if arg is None else f"{name}:{Path(arg.split(',')[0]).name or arg}"
     return label, name, arg
+
+
+def split_joined(name: str, arg: str | None) -> list[str]:
+    """The method specs of a joining method's argument (``A+B+...``, at least two)."""
+    parts = [p.strip() for p in (arg or "").split("+")]
+    if len(parts) < 2 or not all(parts):
+        raise ValueError(f"method {name!r} joins two or more method specs: use "
+                         f"{name}:METHOD[:ARG]+METHOD[:ARG], e.g. "
+                         f"{name}:quacamfm:RUN_A+quacamfm:RUN_B (got {name}:{arg or ''})")
+    return parts
 
 
 def build_model(cfg: ModelConfig, build_backbone: bool = True,
@@ -198,6 +209,9 @@ def spec_checkpoints(spec: str, default_checkpoint: str | os.PathLike | None = N
     ms = CATALOG[name]
     if ms.wraps:
         return spec_checkpoints(arg, default_checkpoint) if arg else []
+    if ms.joins:
+        return [c for part in split_joined(name, arg) for c in spec_checkpoints(part,
+                                                                               default_checkpoint)]
     if ms.checkpoint_of is None:
         return []
     if arg:
@@ -230,6 +244,9 @@ def build_predictor(spec: str | Predictor, default_checkpoint: str | os.PathLike
             raise ValueError(f"method {name!r} wraps another method: use {name}:NAME[:ARG], "
                              f"e.g. {name}:quacamfm:RUN_DIR")
         ctx.inner = build_predictor(arg, default_checkpoint=default_checkpoint, **options)
+    elif ms.joins:
+        ctx.members = [build_predictor(part, default_checkpoint=default_checkpoint, **options)
+                       for part in split_joined(name, arg)]
     elif ms.checkpoint_of is not None:
         if not arg:
             if default_checkpoint is None:

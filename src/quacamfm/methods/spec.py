@@ -12,6 +12,8 @@ extras it needs (checked before any work, with the install command), and
   all of them;
 * ``wraps``: it transforms another method's hypotheses (``medoid:``, ``consensus:``); the
   catalog builds the inner predictor from the rest of the spec;
+* ``joins``: its argument is several method specs joined by ``+`` (``ensemble:``); the catalog
+  builds each of them;
 * ``build(ctx)``: the predictor, from a :class:`BuildContext`.
 
 Method modules import only this module and the layers below, never the catalog, so the catalog
@@ -43,6 +45,7 @@ class BuildContext:
         model: the loaded model of a checkpoint method (else None); checkpoint: its file.
         arg_options: options parsed out of ``arg`` by the spec's ``split_arg``.
         inner: the inner predictor of a wrapper (else None).
+        members: the predictors of a joining method's specs (else empty).
     """
 
     label: str
@@ -52,6 +55,7 @@ class BuildContext:
     checkpoint: str | None = None
     arg_options: dict[str, Any] = field(default_factory=dict)
     inner: Predictor | None = None
+    members: list[Predictor] = field(default_factory=list)
 
     @property
     def device(self) -> str:
@@ -88,6 +92,8 @@ class MethodSpec:
     extras: tuple[tuple[str, str], ...] = ()
     #: transforms the hypotheses of the method named in its argument
     wraps: bool = False
+    #: its argument is several method specs joined by ``+``, each built by the catalog
+    joins: bool = False
     #: its K hypotheses are K copies of one answer (aggregating them changes nothing)
     deterministic: bool = False
 

@@ -1,13 +1,18 @@
 """``medoid:<method>`` and ``consensus:<method>``: the K hypotheses of another method re-ordered
-(medoid first) or aggregated (their consensus first; what ``predict`` exports for K > 1)."""
+(medoid first) or aggregated (their consensus first; what ``predict`` exports for K > 1); and
+``ensemble:<method>+<method>+...``: the hypotheses of several methods dealt round-robin (e.g.
+``consensus:ensemble:quacamfm:RUN_A+quacamfm:RUN_B``); and ``mirrored:<method>``: another method
+on the mirror images, its poses mirrored back."""
 
 from __future__ import annotations
 
+from quacamfm.inference.ensemble import EnsemblePredictor
+from quacamfm.inference.mirrored import MirroredPredictor
 from quacamfm.inference.wrappers import ConsensusPredictor, MedoidPredictor
 
 from .spec import MethodSpec
 
-__all__ = ["MEDOID", "CONSENSUS"]
+__all__ = ["MEDOID", "CONSENSUS", "ENSEMBLE", "MIRRORED"]
 
 MEDOID = MethodSpec(
     name="medoid",
@@ -24,5 +29,23 @@ CONSENSUS = MethodSpec(
                 "inliers averaged)",
     build=lambda ctx: ConsensusPredictor(ctx.inner),
     arg="METHOD[:ARG]: the method whose hypotheses it takes",
+    wraps=True,
+)
+
+ENSEMBLE = MethodSpec(
+    name="ensemble",
+    description="several methods as one: K hypotheses dealt round-robin over them (the first "
+                "from the first method); wrap it in consensus: to aggregate them",
+    build=lambda ctx: EnsemblePredictor(ctx.members, device=ctx.device),
+    arg="METHOD[:ARG]+METHOD[:ARG]+...: two or more method specs joined by +",
+    joins=True,
+)
+
+MIRRORED = MethodSpec(
+    name="mirrored",
+    description="another method on the left-right mirror images of the crops, its poses "
+                "mirrored back (x -> -x); for methods that read only the crops",
+    build=lambda ctx: MirroredPredictor(ctx.inner),
+    arg="METHOD[:ARG]: the method it runs on the mirror images",
     wraps=True,
 )
