@@ -17,6 +17,10 @@ subset of photos and sampling seed), with means, on how many subsets A is higher
 the Wilcoxon and sign-flip p over the paired subset figures; runs evaluated differently
 (data, frames, steps, ``--focal-guess``, ...) are refused. The subsets of one photo set overlap,
 so these p are a guide, not exact tests.
+
+A run folder that evaluated several methods together (one ``quacamfm eval`` with several
+``--method``) is read with ``--label-a`` / ``--label-b``, the table labels to compare; A and B
+may then be the same folder.
 """
 
 from __future__ import annotations
@@ -30,24 +34,37 @@ import numpy as np
 from scipy.stats import wilcoxon
 
 
-def _errors(run: Path, name: str) -> tuple[str, dict[tuple[int, str], tuple[float, float]]]:
+def _method(path: Path, d: dict, label: str | None) -> str:
+    """The method of ``d`` to read: its only one, or ``label`` (which it must hold)."""
+    methods = list(d["methods"])
+    if label is None:
+        if len(methods) != 1:
+            raise ValueError(f"{path}: holds {len(methods)} methods ({methods}); pass one-method "
+                             "runs or name one with --label-a / --label-b")
+        return methods[0]
+    if label not in methods:
+        raise ValueError(f"{path}: no method {label!r} (it holds {methods})")
+    return label
+
+
+def _errors(run: Path, name: str, label: str | None = None
+            ) -> tuple[str, dict[tuple[int, str], tuple[float, float]]]:
     path = run / name / "metrics.json"
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no results of set {name!r} for {run}")
     d = json.loads(path.read_text())
-    methods = list(d["methods"])
-    if len(methods) != 1:
-        raise ValueError(f"{path}: holds {len(methods)} methods ({methods}); pass one-method runs")
-    return methods[0], {(s["index"], s["sequence"]): (s["mean_rot_err_deg_first"],
-                                                      s["mean_trans_err_deg_first"])
-                        for s in d["samples"]}
+    method = _method(path, d, label)
+    return method, {(s["index"], s["sequence"]): (s["mean_rot_err_deg_first"],
+                                                  s["mean_trans_err_deg_first"])
+                    for s in d["samples"] if s.get("method", method) == method}
 
 
-def compare(a: Path, b: Path, sets: list[str]) -> str:
+def compare(a: Path, b: Path, sets: list[str], label_a: str | None = None,
+            label_b: str | None = None) -> str:
     rows = []
     for name in sets:
-        la, ea = _errors(a, name)
-        lb, eb = _errors(b, name)
+        la, ea = _errors(a, name, label_a)
+        lb, eb = _errors(b, name, label_b)
         keys = sorted(set(ea) & set(eb))
         if not keys:
             raise ValueError(f"set {name!r}: {a} and {b} share no test item")
@@ -69,19 +86,19 @@ def compare(a: Path, b: Path, sets: list[str]) -> str:
 _PAIRED_CONFIG = ("dataset", "frames", "num_hypotheses", "steps", "solver", "dataset_options")
 
 
-def _subset_rra(run: Path, name: str) -> dict[int, tuple[float, dict]]:
+def _subset_rra(run: Path, name: str, label: str | None = None
+                ) -> dict[int, tuple[float, dict]]:
     """``{seed: (RRA@15, config)}`` of ``run/<name>_seed<k>/metrics.json``: the first hypothesis
-    of its single method at the PoseDiffusion protocol."""
+    of its single method (or of ``label``) at the PoseDiffusion protocol."""
     out = {}
     for path in sorted(run.glob(f"{name}_seed*/metrics.json")):
         m = re.fullmatch(rf"{re.escape(name)}_seed(\d+)", path.parent.name)
         if m is None:
             continue  # e.g. a stray copy, apple_seed3_old
         d = json.loads(path.read_text())
-        if len(d["methods"]) != 1:
-            raise ValueError(f"{path}: holds {len(d['methods'])} methods; pass one-method runs")
-        rows = [r for r in d["results"]
-                if r["protocol"] == "posediffusion" and r["selection"] == "first"]
+        method = _method(path, d, label)
+        rows = [r for r in d["results"] if r["protocol"] == "posediffusion"
+                and r["selection"] == "first" and r.get("method", method) == method]
         if len(rows) != 1:
             raise ValueError(f"{path}: {len(rows)} first-hypothesis rows (one frame count "
                              "expected)")
@@ -105,10 +122,11 @@ def sign_flip_p(diff: np.ndarray, resamples: int = 200_000) -> float:
     return float((np.abs(signs @ d) >= obs - 1e-9).mean())
 
 
-def compare_subsets(a: Path, b: Path, sets: list[str]) -> str:
+def compare_subsets(a: Path, b: Path, sets: list[str], label_a: str | None = None,
+                    label_b: str | None = None) -> str:
     rows = []
     for name in sets:
-        ra, rb = _subset_rra(a, name), _subset_rra(b, name)
+        ra, rb = _subset_rra(a, name, label_a), _subset_rra(b, name, label_b)
         seeds = sorted(set(ra) & set(rb))
         if not seeds:
             raise ValueError(f"set {name!r}: {a} and {b} share no subset ({name}_seed*)")
@@ -123,7 +141,9 @@ def compare_subsets(a: Path, b: Path, sets: list[str]) -> str:
         p = wilcoxon(x, y).pvalue if np.any(x != y) else 1.0
         rows.append(f"| {name} | {len(seeds)} | {x.mean():.1f} / {y.mean():.1f} | "
                     f"{(x > y).sum()} | {(x < y).sum()} | {p:.2g} | {sign_flip_p(x - y):.2g} |")
-    head = (f"A = {a.name}, B = {b.name}: RRA@15 of the first hypothesis per random subset "
+    na = a.name if label_a is None else f"{label_a} ({a.name})"
+    nb = b.name if label_b is None else f"{label_b} ({b.name})"
+    head = (f"A = {na}, B = {nb}: RRA@15 of the first hypothesis per random subset "
             "(seeds both have), mean A / mean B, subsets where A is higher / lower, two-sided "
             "p-values of the paired subset figures: Wilcoxon signed-rank (ties dropped, normal "
             "approximation) and an exact sign-flip test of the mean difference. The subsets "
@@ -140,12 +160,16 @@ def main() -> None:
     ap.add_argument("--sets", default="heldout,proc,re10k,v1")
     ap.add_argument("--subsets", default="",
                     help="real photo sets compared subset by subset (e.g. apple,fox) instead")
+    ap.add_argument("--label-a", help="the method of A to read, if A holds several")
+    ap.add_argument("--label-b", help="the method of B to read, if B holds several")
     ap.add_argument("--out", type=Path)
     args = ap.parse_args()
     if args.subsets:
-        text = compare_subsets(args.a, args.b, [s for s in args.subsets.split(",") if s])
+        text = compare_subsets(args.a, args.b, [s for s in args.subsets.split(",") if s],
+                               args.label_a, args.label_b)
     else:
-        text = compare(args.a, args.b, [s for s in args.sets.split(",") if s])
+        text = compare(args.a, args.b, [s for s in args.sets.split(",") if s],
+                       args.label_a, args.label_b)
     print(text)
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)

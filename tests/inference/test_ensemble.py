@@ -56,10 +56,12 @@ def test_hypotheses_interleave_members_and_seeds_come_from_the_caller():
     assert torch.equal(again.t_cam_from_world, out.t_cam_from_world)
     other = EnsemblePredictor(members).predict({"n": 4}, 7, torch.Generator().manual_seed(6))
     assert not torch.equal(other.t_cam_from_world, out.t_cam_from_world)
-    # a member's stream does not depend on K: its first hypothesis is the same for K = 1
-    first = EnsemblePredictor(members).predict({"n": 4}, 1, torch.Generator().manual_seed(5))
-    assert torch.equal(first.t_cam_from_world[0], out.t_cam_from_world[0])
-    assert members[1].asked == [2, 2, 2]  # K = 1 asked nothing of members 1 and 2
+    # a member's seed does not depend on K
+    three = EnsemblePredictor(members).predict({"n": 4}, 3, torch.Generator().manual_seed(5))
+    assert torch.equal(three.t_cam_from_world[:, 0, 2], draws)
+    assert [m.asked[-1] for m in members] == [1, 1, 1]
+    with pytest.raises(ValueError, match="2 hypotheses for 3 members.*--hypotheses 3"):
+        ens.predict({"n": 4}, 2, torch.Generator().manual_seed(5))
 
 
 def test_bad_ensembles_are_refused():
@@ -73,8 +75,16 @@ def test_bad_ensembles_are_refused():
 
 
 def test_catalog_builds_members_and_their_consensus():
+    from quacamfm.methods import parse_method_spec
+
     p = build_predictor("E=consensus:ensemble:oracle+random+static")
     assert p.name == "E" and p.config["inner"]["method"] == "ensemble"
+    # default labels name every member, so two ensembles of one last member differ
+    assert parse_method_spec("ensemble:quacamfm:runs/a+quacamfm:runs/c")[0] == (
+        "ensemble:quacamfm:a+quacamfm:c")
+    assert parse_method_spec("consensus:ensemble:quacamfm:runs/b+mirrored:quacamfm:runs/c")[0] \
+        == "consensus:ensemble:quacamfm:b+mirrored:c"
+    assert parse_method_spec("consensus:quacamfm:runs/a")[0] == "consensus:a"
     ens = p.inner
     assert isinstance(ens, EnsemblePredictor)
     assert [type(m) for m in ens.members] == [OraclePredictor, RandomPredictor, StaticPredictor]
@@ -93,7 +103,13 @@ def test_consensus_of_oracle_members_is_the_ground_truth():
     R = R * torch.linalg.det(R)[:, None, None]
     t = torch.randn(5, 3, generator=g)
     item = {"R_cam_from_world": R, "t_cam_from_world": t}
-    out = build_predictor("consensus:ensemble:oracle+oracle").predict(
+    pred = build_predictor("ensemble:oracle+mirrored:oracle")
+    out = pred.predict(item, 4, torch.Generator().manual_seed(0))
+    assert out.extra["members_used"] == 2
+    for j in range(4):  # both members, in turn, give the ground truth
+        rot, trans = pairwise_errors(out.R_cam_from_world[j], out.t_cam_from_world[j], R, t)
+        assert float(rot.max()) < 1e-3 and float(trans.max()) < 1e-2
+    out = build_predictor("consensus:ensemble:oracle+mirrored:oracle").predict(
         item, 4, torch.Generator().manual_seed(0))
     rot, trans = pairwise_errors(out.R_cam_from_world[0], out.t_cam_from_world[0], R, t)
     assert float(rot.max()) < 1e-3 and float(trans.max()) < 1e-2
@@ -133,9 +149,10 @@ def test_mirrored_oracle_gives_the_ground_truth_and_leaves_the_item_alone():
     R = torch.linalg.qr(torch.randn(4, 3, 3, generator=g, dtype=torch.float64))[0]
     R = (R * torch.linalg.det(R)[:, None, None]).float()
     t = torch.randn(4, 3, generator=g)
-    item = {"R_cam_from_world": R, "t_cam_from_world": t, "images": torch.rand(4, 3, 8, 8),
-            "principal_px": torch.tensor([[3.0, 4.0]] * 4), "image_hw": torch.full((4, 2), 8.0),
-            "paths": ["a.jpg"] * 4}
+    # a non-square crop (H 6, W 8), so a mixed-up H and W shows
+    item = {"R_cam_from_world": R, "t_cam_from_world": t, "images": torch.rand(4, 3, 6, 8),
+            "principal_px": torch.tensor([[3.0, 4.0]] * 4),
+            "image_hw": torch.tensor([[6.0, 8.0]] * 4), "paths": ["a.jpg"] * 4}
     before = {k: v.clone() for k, v in item.items() if torch.is_tensor(v)}
     out = build_predictor("mirrored:oracle").predict(item, 2, torch.Generator().manual_seed(0))
     rot, trans = pairwise_errors(out.R_cam_from_world[0], out.t_cam_from_world[0], R, t)
@@ -160,3 +177,40 @@ def test_mirrored_equivariant_method_is_the_method():
                 and torch.allclose(via.t_cam_from_world, base.t_cam_from_world, atol=1e-6))
         assert same == equivariant
         assert torch.allclose(via.R_cam_from_world, base.R_cam_from_world, atol=1e-6)
+
+
+def test_mirrored_refuses_methods_that_read_the_files(tmp_path):
+    from quacamfm.inference.mirrored import MirroredPredictor
+
+    class _Files(_Tagged):
+        reads_files = True
+
+    with pytest.raises(ValueError, match="mirrored: 'm0' reads the original image files"):
+        MirroredPredictor(_Files(0))
+    # through wrappers and ensembles too
+    from quacamfm.inference.wrappers import ConsensusPredictor
+
+    with pytest.raises(ValueError, match="reads the original image files"):
+        MirroredPredictor(ConsensusPredictor(EnsemblePredictor([_Tagged(1), _Files(0)])))
+    with pytest.raises(ValueError, match="reads the original image files"):
+        build_predictor("mirrored:colmap")
+
+
+def test_predict_aggregates_ensembles_and_records_their_checkpoints():
+    from quacamfm.app.predict import _aggregated, _checkpoints
+
+    assert not _aggregated("ensemble", "oracle+random")
+    assert not _aggregated("mirrored", "quacamfm:runs/a")
+    assert _aggregated("mirrored", "consensus:quacamfm:runs/a")
+    assert _aggregated("consensus", "quacamfm:runs/a") and _aggregated("static", None)
+
+    class _Ck(_Tagged):
+        def __init__(self, tag):
+            super().__init__(tag)
+            self.config = {"checkpoint": f"run{tag}.pt"}
+
+    from quacamfm.inference.mirrored import MirroredPredictor
+    from quacamfm.inference.wrappers import ConsensusPredictor
+
+    p = ConsensusPredictor(EnsemblePredictor([_Ck(0), MirroredPredictor(_Ck(0)), _Ck(1)]))
+    assert _checkpoints(p) == ["run0.pt", "run1.pt"]

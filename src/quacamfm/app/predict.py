@@ -155,10 +155,20 @@ def method_specs(methods: list[str] | None, checkpoint: str | Path | None, hypot
     for s, (label, name, arg) in zip(specs, parsed):
         if "=" not in str(s).split(":", 1)[0] and names.count(name) == 1:
             label = name  # the viewer's and the tables' label: the method, not its file
-        if hypotheses > 1 and not (CATALOG[name].wraps or CATALOG[name].deterministic):
+        if hypotheses > 1 and not _aggregated(name, arg):
             name = f"{aggregate}:{name}"
         out.append(f"{label}={name}" + (f":{arg}" if arg else ""))
     return out, ck
+
+
+def _aggregated(name: str, arg: str | None) -> bool:
+    """Whether a spec's K answers need no ``consensus:`` / ``medoid:`` added: it aggregates
+    them already (through any ``mirrored:``), or they are K copies of one answer."""
+    spec = CATALOG[name]
+    while spec.wraps and not spec.aggregates and arg:
+        _, name, arg = parse_method_spec(arg)
+        spec = CATALOG[name]
+    return spec.aggregates or spec.deterministic
 
 
 def default_method(checkpoint: str | Path | None = None) -> str:
@@ -173,11 +183,12 @@ def default_method(checkpoint: str | Path | None = None) -> str:
 
 
 def _checkpoints(pred: Predictor) -> list[str]:
-    out, p = [], pred
-    while p is not None:
-        if p.config.get("checkpoint"):
-            out.append(str(p.config["checkpoint"]))
-        p = getattr(p, "inner", None)
+    """The checkpoints a predictor runs, through wrappers (``inner``) and ensembles
+    (``members``)."""
+    out = [str(pred.config["checkpoint"])] if pred.config.get("checkpoint") else []
+    for p in [getattr(pred, "inner", None), *getattr(pred, "members", ())]:
+        if p is not None:
+            out += [c for c in _checkpoints(p) if c not in out]
     return out
 
 

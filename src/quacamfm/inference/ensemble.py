@@ -3,9 +3,10 @@ recipe) as one predictor.
 
 K hypotheses are dealt round-robin over the M members: hypothesis ``j`` is hypothesis ``j // M``
 of member ``j % M``, so the first M hypotheses are one from each member and a member is asked
-for ``ceil((K - m) / M)`` of them (none when ``K <= m``: with K = 1 the ensemble is its first
-member). ``consensus:ensemble:...`` (:class:`~.wrappers.ConsensusPredictor`) aggregates them;
-the members' predictions may be in different world frames, which the consensus aligns.
+for ``ceil((K - m) / M)`` of them. K must be at least M, so that every member is used (with
+``eval`` and ``predict``: ``--hypotheses`` / ``-K``). ``consensus:ensemble:...``
+(:class:`~.wrappers.ConsensusPredictor`) aggregates them; the members' predictions may be in
+different world frames, which the consensus aligns.
 
 Randomness: every member gets its own generator, seeded by a draw from the caller's, so a run
 is reproducible from its seed and members never share a stream.
@@ -54,6 +55,7 @@ class EnsemblePredictor(Predictor):
         self.needs_images = any(p.needs_images for p in members)
         self.image_size = next(iter(sizes), None)
         self.can_record = False
+        self.reads_files = any(p.reads_files for p in members)
         self.config = {"method": self.method, "members": [dict(p.config) for p in members]}
 
     def predict(
@@ -62,6 +64,10 @@ class EnsemblePredictor(Predictor):
     ) -> Prediction:
         k = check_num_hypotheses(num_hypotheses)
         self.check_record(record)
+        if k < len(self.members):
+            raise ValueError(f"{self.name}: {k} hypotheses for {len(self.members)} members would "
+                             f"leave members out; ask for at least {len(self.members)} (e.g. "
+                             f"--hypotheses {len(self.members)})")
         counts = member_counts(k, len(self.members))
         # one seed per member, all drawn first, so member m's stream does not depend on K
         seeds = torch.randint(0, 2**62, (len(self.members),), generator=generator).tolist()

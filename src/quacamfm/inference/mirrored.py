@@ -8,10 +8,10 @@ points), and each of its ``cam_from_world`` poses ``(R', t')`` is returned as
 ``(S R' S, S t')``. ``consensus:ensemble:quacamfm:RUN+mirrored:quacamfm:RUN`` pools a model's
 hypotheses on the photos and on their mirror images.
 
-Only the item's crops are mirrored: the keys that point at the original files (``paths``,
-``crop_box_px``, ``frame_keys``) are left out of the inner method's item, so a method that
-reads the files themselves (matching, COLMAP) is refused by its own check instead of seeing
-unmirrored photos.
+Only the item's crops are mirrored, so a method that reads the original image files
+(``Predictor.reads_files``: ``quacamfm-sfm``, ``quacamfm-guided``, ``colmap``) is refused when
+the wrapper is built; the keys that point at those files (``paths``, ``crop_box_px``,
+``frame_keys``) are left out of the inner method's item.
 """
 
 from __future__ import annotations
@@ -67,6 +67,10 @@ class MirroredPredictor(Predictor):
     method = "mirrored"
 
     def __init__(self, inner: Predictor) -> None:
+        if inner.reads_files:
+            raise ValueError(f"mirrored: {inner.name!r} reads the original image files (matching "
+                             "or COLMAP), which mirrored: does not mirror; wrap a method that "
+                             "reads only the crops (e.g. quacamfm:RUN)")
         super().__init__(inner.device)
         self.inner = inner
         self.name = f"{self.method}({inner.name})"

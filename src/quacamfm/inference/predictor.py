@@ -123,6 +123,8 @@ class Predictor:
         device: torch device the method runs on.
         config: JSON-able description written into ``metrics.json``.
         can_record: whether ``predict(..., record=True)`` returns the states of the path.
+        reads_files: whether it reads the original image files the item points at (``paths``,
+            ``frame_keys``: matching, COLMAP), not only the item's crops.
     """
 
     name: str = "predictor"
@@ -130,6 +132,8 @@ class Predictor:
     image_size: int | None = None
     #: ``predict(..., record=True)`` fills ``Prediction.R_traj`` / ``t_traj``
     can_record: bool = False
+    #: reads the original image files of the item, not only its crops
+    reads_files: bool = False
 
     def __init__(self, device: str | torch.device = "cpu") -> None:
         self.device = torch.device(device)

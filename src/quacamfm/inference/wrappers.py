@@ -32,6 +32,7 @@ class WrappingPredictor(Predictor):
         self.needs_images = inner.needs_images
         self.image_size = inner.image_size
         self.can_record = inner.can_record
+        self.reads_files = inner.reads_files
         self.config = {"method": self.method, "inner": dict(inner.config)}
 
     def transform(self, pred: Prediction) -> Prediction:

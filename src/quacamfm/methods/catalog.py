@@ -113,11 +113,25 @@ def parse_method_spec(spec: str) -> tuple[str, str, str | None]:
         if not label:
             raise ValueError(f"empty label in method spec {spec!r}")
     name, _, arg = s.partition(":")
-    name = get_method(name).name
+    ms = get_method(name)
+    name = ms.name
     arg = arg.strip() or None
     if label is None:
-        label = name if arg is None else f"{name}:{Path(arg.split(',')[0]).name or arg}"
+        label = name if arg is None else _default_label(ms, arg)
     return label, name, arg
+
+
+def _default_label(ms: MethodSpec, arg: str) -> str:
+    """``name:<last path component of arg>``; a joining method lists its members' labels (and
+    a wrapper of one lists them too), so two ensembles never share a label."""
+    if ms.joins:
+        return f"{ms.name}:" + "+".join(parse_method_spec(p)[0] for p in split_joined(ms.name,
+                                                                                     arg))
+    if ms.wraps and "+" in arg:
+        inner_label, inner, _ = parse_method_spec(arg)
+        if CATALOG[inner].joins or "+" in inner_label:
+            return f"{ms.name}:{inner_label}"
+    return f"{ms.name}:{Path(arg.split(',')[0]).name or arg}"
 
 
 def split_joined(name: str, arg: str | None) -> list[str]:

@@ -276,6 +276,7 @@ class ColmapPredictor(Predictor):
         if self.root is not None and not self.root.is_dir():
             raise FileNotFoundError(f"COLMAP dataset root not found: {self.root}")
         self.needs_images = self.root is None
+        self.reads_files = True
         self.max_features, self.num_threads = int(max_features), int(num_threads)
         self.config = {"method": "colmap", "root": None if root is None else str(root),
                        "max_features": self.max_features}

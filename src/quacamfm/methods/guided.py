@@ -40,6 +40,8 @@ class GuidedPredictor(ModelPredictor):
     ``originals`` or the ``crops``). The matcher is built here (``guidance.matcher``, see
     :class:`~quacamfm.inference.guidance_matches.GuidanceMatcher`)."""
 
+    reads_files = True  # matches on the full-resolution photos (or the crops)
+
     def __init__(self, model: PoseFlowModel, guidance: GuidanceConfig | None = None,
                  **kw: Any) -> None:
         kw.setdefault("name", "quacamfm-guided")

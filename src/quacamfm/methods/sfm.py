@@ -40,6 +40,7 @@ class SfmPredictor(Predictor):
     generator: the K hypotheses are K copies of the one reconstruction."""
 
     needs_images = True
+    reads_files = True
 
     def __init__(self, flow: Predictor, matcher: str | None = None, flow_k: int = DEFAULT_FLOW_K,
                  options: SfmOptions | None = None, name: str = "quacamfm-sfm") -> None:

@@ -94,6 +94,9 @@ class MethodSpec:
     wraps: bool = False
     #: its argument is several method specs joined by ``+``, each built by the catalog
     joins: bool = False
+    #: it aggregates or re-orders the K hypotheses (``medoid:``, ``consensus:``), so
+    #: ``predict -K`` exports its first one as it is
+    aggregates: bool = False
     #: its K hypotheses are K copies of one answer (aggregating them changes nothing)
     deterministic: bool = False
 

@@ -21,6 +21,7 @@ MEDOID = MethodSpec(
     build=lambda ctx: MedoidPredictor(ctx.inner),
     arg="METHOD[:ARG]: the method whose hypotheses it takes",
     wraps=True,
+    aggregates=True,
 )
 
 CONSENSUS = MethodSpec(
@@ -30,6 +31,7 @@ CONSENSUS = MethodSpec(
     build=lambda ctx: ConsensusPredictor(ctx.inner),
     arg="METHOD[:ARG]: the method whose hypotheses it takes",
     wraps=True,
+    aggregates=True,
 )
 
 ENSEMBLE = MethodSpec(
