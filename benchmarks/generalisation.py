@@ -84,7 +84,7 @@ def report(dirs: list[Path], out: Path, frames: int) -> None:
     several) into ``out/summary.md`` / ``summary.json``."""
     summary: dict[str, dict] = {}
     methods: list[str] = []
-    order = ("proc", "heldout", "re10k", "v1", "apple", "fox")
+    order = ("proc", "heldout", "v21test", "v22test", "re10k", "v1", "apple", "fox")
     for d in dirs:
         for sub in sorted(p for p in d.iterdir() if (p / "metrics.json").is_file()):
             name, _, seed = sub.name.partition("_seed")

@@ -475,3 +475,63 @@ for m in static quacamfm:runs/v22_arc quacamfm:runs/v22_arc_mirror; do
       --items 20 --seeds 0-19
   done
 done
+# 16. test-time aggregation (docs/generalisation/aggregation.md), no training: the consensus of
+#     K = 6 hypotheses of one model, ensembles of the training seeds (`ensemble:`), and the
+#     model on the mirror images of the crops (`mirrored:`), on the runs of section 15. Every
+#     spec below is one method with 6 hypotheses; its first is the consensus.
+a0=quacamfm:runs/v22_arc; a1=quacamfm:runs/v22_arc_seed1; a2=quacamfm:runs/v22_arc_seed2
+m0=quacamfm:runs/v22_arc_mirror; m1=quacamfm:runs/v22_arc_mirror_seed1
+m2=quacamfm:runs/v22_arc_mirror_seed2; old=quacamfm:src/quacamfm/assets/quacamfm_cpu.pt
+E3="ensemble:$a0+$a1+$a2"; M3="ensemble:$m0+$m1+$m2"
+M3T="consensus:ensemble:$m0+mirrored:$m0+$m1+mirrored:$m1+$m2+mirrored:$m2"
+TA="consensus:ensemble:$a0+mirrored:$a0"; TM="consensus:ensemble:$m0+mirrored:$m0"
+OT="consensus:ensemble:$old+mirrored:$old"
+agg() {  # agg GROUP SET DATA [METHOD ...]: one eval of the methods, 6 hypotheses
+  local group=$1 set=$2 data=$3 max=100; shift 3
+  [ $set = v22test ] && max=25
+  OMP_NUM_THREADS=1 quacamfm eval "${@/#/--method=}" --data $data --frames 10 \
+    --max-sequences $max --protocol posediffusion --no-plots --hypotheses 6 \
+    --out out/gen_agg/$group/$set
+}
+H=synthetic:data/synth_proc:unseen; V=synthetic:data/synth_arc:seen
+agg ens heldout $H C3=consensus:$a0 E3=consensus:$E3 M3=consensus:$M3 E6=consensus:$E3+${M3#*:}
+agg ctrl heldout $H CA1=consensus:$a1 CA2=consensus:$a2 CM0=consensus:$m0 CM1=consensus:$m1 \
+  CM2=consensus:$m2
+agg old heldout $H Old6=consensus:$old
+agg tta heldout $H MA=mirrored:$a0 TA=$TA TM=$TM
+agg tta2 heldout $H M3T=$M3T OldT=$OT
+agg ens v22test $V C3=consensus:$a0 CM=consensus:$m0 E3=consensus:$E3 M3=consensus:$M3 \
+  E6=consensus:$E3+${M3#*:}
+agg tta v22test $V TA=$TA TM=$TM M3T=$M3T
+OMP_NUM_THREADS=1 quacamfm eval --method Old=$old --data $H --frames 10 --max-sequences 100 \
+  --protocol posediffusion --no-plots --out out/gen_agg/old1/heldout
+# the real photos, 20 subsets each (one run per group: a finished subset is not run again)
+g20() { local out=$1; shift
+  OMP_NUM_THREADS=1 PYTHONPATH=src python benchmarks/generalisation.py --out $out \
+    "${@/#/--method=}" --sets apple,fox --draws 20 --extra --hypotheses 6
+}
+g20 out/gen_ens20 C3=consensus:$a0 CM=consensus:$m0 E3=consensus:$E3 M3=consensus:$M3 \
+  E6=consensus:$E3+${M3#*:}
+g20 out/gen_ens20_old Old6=consensus:$old
+g20 out/gen_tta20 TA=$TA TM=$TM M3T=$M3T OldT=$OT
+# item by item (held-out style) and subset by subset (real photos)
+P=benchmarks/generalisation_paired.py
+{
+  python $P out/gen_agg/ens out/gen_x/Arc16k --sets heldout --label-a C3
+  python $P out/gen_agg/ctrl out/gen_x/MirrorArc16k --sets heldout --label-a CM0
+  python $P out/gen_agg/old out/gen_agg/old1 --sets heldout
+  python $P out/gen_agg/tta out/gen_x/Arc16k --sets heldout --label-a MA
+  python $P out/gen_agg/tta out/gen_agg/ens --sets heldout --label-a TA --label-b C3
+  python $P out/gen_agg/tta out/gen_agg/ctrl --sets heldout --label-a TM --label-b CM0
+  python $P out/gen_agg/tta out/gen_agg/tta --sets heldout --label-a TM --label-b TA
+  python $P out/gen_agg/tta out/gen_agg/ctrl --sets heldout --label-a TA --label-b CM0
+  python $P out/gen_agg/tta2 out/gen_agg/old --sets heldout --label-a OldT
+  python $P out/gen_agg/tta2 out/gen_agg/tta --sets heldout --label-a M3T --label-b TM
+  python $P out/gen_agg/ens out/gen_agg/ens --sets heldout,v22test --label-a E3 --label-b C3
+  python $P out/gen_agg/ens out/gen_agg/ctrl --sets heldout --label-a M3 --label-b CM0
+  for x in "gen_tta20 gen_ens20 TA C3" "gen_tta20 gen_ens20 TM CM" "gen_ens20 gen_ens20 E3 C3" \
+    "gen_ens20 gen_ens20 M3 CM" "gen_ens20 gen_ens20 CM C3" "gen_tta20 gen_ens20_old OldT Old6"; do
+    set -- $x
+    python $P out/$1 out/$2 --subsets apple,fox --label-a $3 --label-b $4
+  done
+} > docs/generalisation/aggregation/paired.md
