@@ -95,6 +95,15 @@ class ModelConfig:
         "correlations between its g x g cells and those of the reference frame and of the other "
         "frames (models/correlation.py; computed once per sample; needs feature_grid >= 2)",
     )
+    feature_relative: bool = _f(
+        False,
+        "with tokens='frame' or 'context': the image part of a frame token sees what differs "
+        "between the frames, not what they show: each frame's (standardised) feature minus the "
+        "sample's mean feature over its frames, divided by the RMS of those differences over "
+        "the whole sample (one scale per sample, in place of the per-frame LayerNorm, so how "
+        "much each frame differs is kept); with tokens='context' the context encoder still "
+        "sees the features themselves",
+    )
     focal_input: bool = _f(
         False,
         "condition every frame token on its camera's focal length: an MLP of log(fx, fy) in "
@@ -204,6 +213,12 @@ class ModelConfig:
             raise ValueError(
                 f"ModelConfig.correlation must be true or false, got {self.correlation!r}"
             )
+        if not isinstance(self.feature_relative, bool):
+            raise ValueError(f"ModelConfig.feature_relative must be true or false, got "
+                             f"{self.feature_relative!r}")
+        if self.feature_relative and self.tokens == "patch":
+            raise ValueError("ModelConfig.feature_relative=True needs tokens='frame' or "
+                             "'context', got tokens='patch'")
         if self.correlation and (self.tokens == "patch" or self.feature_grid < 2):
             raise ValueError(
                 "ModelConfig.correlation=True needs tokens='frame' or 'context' and "

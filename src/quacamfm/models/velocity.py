@@ -51,6 +51,12 @@ time enter only the frame trunk, so the context is shared by all time repeats, f
 hypotheses, and a step costs what a frame-mode step costs. Equivariant to permutations of
 frames 1..N-1 as well.
 
+**Relative features** (``cfg.feature_relative = True``, frame or context tokens). In place of
+``LayerNorm(z_i)`` the frame token gets ``(z_i - mean_j z_j) / s``, with ``s`` the RMS of
+``z_j - mean z`` over the sample's frames and channels: what differs between the frames, with
+one scale per sample so that a frame that differs more keeps a larger input. A sample of one
+frame gets zeros.
+
 **Focal input** (``cfg.focal_input = True``, every token mode). The input of frame i is its
 image feature followed by ``log(fx_i, fy_i)`` in NDC (``models/camera_input.py``), so
 ``feats`` is ``(B, N, D_feat + 2)``; the two channels are split off before standardisation and
@@ -98,6 +104,7 @@ __all__ = [
     "SinusoidalTimeEmbedding",
     "FrameTokenTransformer",
     "reference_indicator",
+    "relative_features",
     "full_precision_dtype",
     "repeat_tokens",
     "set_feature_statistics",
@@ -142,6 +149,14 @@ class SinusoidalTimeEmbedding(nn.Module):
     def forward(self, t: torch.Tensor) -> torch.Tensor:
         ang = t[:, None].to(self.freqs.dtype) * self.freqs
         return self.mlp(torch.cat([ang.sin(), ang.cos()], dim=-1))
+
+
+def relative_features(z: torch.Tensor, eps: float = 1e-6) -> torch.Tensor:
+    """``z (B, N, D)`` -> ``(z - mean_N z) / s``, ``s`` the RMS of ``z - mean_N z`` over each
+    sample's frames and channels (``cfg.feature_relative``; zeros for N = 1)."""
+    dz = z - z.mean(dim=1, keepdim=True)
+    s = dz.pow(2).mean(dim=(1, 2), keepdim=True).sqrt()
+    return dz / s.clamp_min(eps)
 
 
 class FrameTokenTransformer(nn.Module):
@@ -193,7 +208,9 @@ class FrameTokenTransformer(nn.Module):
         if self.tokens == "patch":
             self._init_patch_tokens(feat_dim, cfg)
         else:
-            self.feat_norm = nn.LayerNorm(feat_dim)
+            self.relative = bool(getattr(cfg, "feature_relative", False))
+            if not self.relative:
+                self.feat_norm = nn.LayerNorm(feat_dim)
             self.feat_proj = nn.Linear(feat_dim + 1, d)  # + reference indicator, last channel
         if self.tokens == "context":  # patch-token context added to the frame token
             self.context = ContextEncoder(feat_dim, cfg)
@@ -276,7 +293,8 @@ class FrameTokenTransformer(nn.Module):
         if self.tokens == "patch":
             tok = embed_patches(self, self.patches.cells(feats))
         else:
-            x = torch.cat([self.feat_norm(feats), reference_indicator(B, N, feats)], dim=-1)
+            z = relative_features(feats) if self.relative else self.feat_norm(feats)
+            x = torch.cat([z, reference_indicator(B, N, feats)], dim=-1)
             tok = self.feat_proj(x)
             if self.tokens == "context":
                 tok = tok + self.context(feats)
