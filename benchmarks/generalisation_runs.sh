@@ -535,3 +535,39 @@ P=benchmarks/generalisation_paired.py
     python $P out/$1 out/$2 --subsets apple,fox --label-a $3 --label-b $4
   done
 } > docs/generalisation/aggregation/paired.md
+PYTHONPATH=src python benchmarks/generalisation.py report out/gen_agg/{old1,old,tta2,ens,ctrl,tta} \
+  --out docs/generalisation/aggregation/synthetic
+PYTHONPATH=src python benchmarks/generalisation.py report out/gen_ens20_old out/gen_ens20 \
+  out/gen_tta20 --out docs/generalisation/aggregation/draws20
+# 17. two trained levers on version 2.2 (docs/generalisation/aggregation.md, "Two trained
+#     levers"), one thread each, side by side: MirrorArc16k's command with 24,000 steps
+#     (MirrorArc24k: with mirror images memorising less, does the rest of the budget pay?), and
+#     Arc16k's command with relative features (RelArc16k: each frame's feature minus the
+#     sample's mean, so the trunk sees what differs between the frames, not what they show)
+OMP_NUM_THREADS=1 quacamfm train $ARC --set data.mirror=0.5 \
+  --set feature_cache_dir=data/feature_cache_arc_mirror --steps 24000 \
+  --out runs/v22_arc_mirror24k &
+OMP_NUM_THREADS=1 quacamfm train $ARC --set model.feature_relative=true --out runs/v22_arc_rel &
+wait
+evm MirrorArc24k quacamfm:runs/v22_arc_mirror24k &
+evm RelArc16k quacamfm:runs/v22_arc_rel &
+wait
+for run in v22_arc_mirror24k v22_arc_rel; do
+  OMP_NUM_THREADS=1 QUACAMFM_DATA=data/synth_arc PYTHONPATH=src \
+    python benchmarks/diagnostics/train_eval.py runs/$run data/feature_cache_arc
+done
+r24=quacamfm:runs/v22_arc_mirror24k; rel=quacamfm:runs/v22_arc_rel
+agg lev heldout $H TM24=consensus:ensemble:$r24+mirrored:$r24 \
+  TRel=consensus:ensemble:$rel+mirrored:$rel
+g20 out/gen_lev20 TM24=consensus:ensemble:$r24+mirrored:$r24 \
+  TRel=consensus:ensemble:$rel+mirrored:$rel
+{
+  python $P out/gen_x/MirrorArc24k out/gen_x/MirrorArc16k --sets heldout,v22test
+  python $P out/gen_x/RelArc16k out/gen_x/Arc16k --sets heldout,v22test
+  python $P out/gen_x20/MirrorArc24k out/gen_x20/MirrorArc16k --subsets apple,fox
+  python $P out/gen_x20/RelArc16k out/gen_x20/Arc16k --subsets apple,fox
+  python $P out/gen_agg/lev out/gen_agg/tta --sets heldout --label-a TM24 --label-b TM
+  python $P out/gen_agg/lev out/gen_agg/tta --sets heldout --label-a TRel --label-b TA
+  python $P out/gen_lev20 out/gen_tta20 --subsets apple,fox --label-a TM24 --label-b TM
+  python $P out/gen_lev20 out/gen_tta20 --subsets apple,fox --label-a TRel --label-b TA
+} > docs/generalisation/aggregation/paired_levers.md
