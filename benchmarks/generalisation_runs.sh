@@ -561,6 +561,9 @@ agg lev heldout $H TM24=consensus:ensemble:$r24+mirrored:$r24 \
   TRel=consensus:ensemble:$rel+mirrored:$rel
 g20 out/gen_lev20 TM24=consensus:ensemble:$r24+mirrored:$r24 \
   TRel=consensus:ensemble:$rel+mirrored:$rel
+# the embedded model's first hypothesis on the 20 subsets (for the export condition)
+OMP_NUM_THREADS=1 PYTHONPATH=src python benchmarks/generalisation.py --out out/gen_x20/Old \
+  --method Old=$old --sets apple,fox --draws 20
 {
   python $P out/gen_x/MirrorArc24k out/gen_x/MirrorArc16k --sets heldout,v22test
   python $P out/gen_x/RelArc16k out/gen_x/Arc16k --sets heldout,v22test
@@ -570,4 +573,12 @@ g20 out/gen_lev20 TM24=consensus:ensemble:$r24+mirrored:$r24 \
   python $P out/gen_agg/lev out/gen_agg/tta --sets heldout --label-a TRel --label-b TA
   python $P out/gen_lev20 out/gen_tta20 --subsets apple,fox --label-a TM24 --label-b TM
   python $P out/gen_lev20 out/gen_tta20 --subsets apple,fox --label-a TRel --label-b TA
+  python $P out/gen_x/MirrorArc24k out/gen_agg/ctrl --sets heldout --label-b CM0
+  python $P out/gen_agg/lev out/gen_x/MirrorArc24k --sets heldout --label-a TM24
+  python $P out/gen_x/RelArc16k out/gen_agg/old1 --sets heldout
+  python $P out/gen_x20/RelArc16k out/gen_x20/Old --subsets apple,fox
 } > docs/generalisation/aggregation/paired_levers.md
+PYTHONPATH=src python benchmarks/generalisation.py report out/gen_x/{MirrorArc24k,RelArc16k} \
+  out/gen_agg/lev --out docs/generalisation/aggregation/levers
+PYTHONPATH=src python benchmarks/generalisation.py report out/gen_x20/{MirrorArc24k,RelArc16k,Old} \
+  out/gen_lev20 --out docs/generalisation/aggregation/levers_draws20
