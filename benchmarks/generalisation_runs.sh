@@ -582,3 +582,19 @@ PYTHONPATH=src python benchmarks/generalisation.py report out/gen_x/{MirrorArc24
   out/gen_agg/lev --out docs/generalisation/aggregation/levers
 PYTHONPATH=src python benchmarks/generalisation.py report out/gen_x20/{MirrorArc24k,RelArc16k,Old} \
   out/gen_lev20 --out docs/generalisation/aggregation/levers_draws20
+# the replication check of RelArc16k, fixed before its result (aggregation.md, "Not
+# re-exported"): the same command with --seed 1, scored like the others and against the
+# embedded model
+OMP_NUM_THREADS=1 quacamfm train $ARC --set model.feature_relative=true --seed 1 \
+  --out runs/v22_arc_rel_seed1
+evm RelArc16kSeed1 quacamfm:runs/v22_arc_rel_seed1
+OMP_NUM_THREADS=1 QUACAMFM_DATA=data/synth_arc PYTHONPATH=src \
+  python benchmarks/diagnostics/train_eval.py runs/v22_arc_rel_seed1 data/feature_cache_arc
+{
+  python $P out/gen_x/RelArc16kSeed1 out/gen_agg/old1 --sets heldout
+  python $P out/gen_x20/RelArc16kSeed1 out/gen_x20/Old --subsets apple,fox
+  python $P out/gen_x/RelArc16kSeed1 out/gen_x/Arc16kSeed1 --sets heldout,v22test
+  python $P out/gen_x20/RelArc16kSeed1 out/gen_x20/Arc16kSeed1 --subsets apple,fox
+} > docs/generalisation/aggregation/paired_rel_seed1.md
+PYTHONPATH=src python benchmarks/generalisation.py report out/gen_x/RelArc16kSeed1 \
+  --out docs/generalisation/aggregation/rel_seed1
