@@ -32,6 +32,8 @@ __all__ = [
     "camera_centres",
     "focal_px_to_ndc",
     "mirror_x",
+    "mirror_poses_x",
+    "mirror_principal_x",
     "pytorch3d_to_opencv",
     "opencv_to_pytorch3d",
 ]
@@ -85,12 +87,33 @@ def mirror_x(
         raise ValueError(f"mirror_x needs R (..., 3, 3), t (..., 3) and principal_px (..., 2) "
                          f"with one batch shape, got {tuple(R.shape)}, {tuple(t.shape)} and "
                          f"{tuple(p.shape)}")
+    return (*mirror_poses_x(R, t), mirror_principal_x(p, image_width))
+
+
+def mirror_poses_x(R_cam_from_world: torch.Tensor,
+                   t_cam_from_world: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """The poses of :func:`mirror_x`: ``(S R S, S t)``, ``S = diag(-1, 1, 1)`` (an involution,
+    so it also mirrors mirrored poses back). ``R (..., 3, 3)``, ``t (..., 3)`` (OpenCV)."""
+    R = torch.as_tensor(R_cam_from_world)
+    t = torch.as_tensor(t_cam_from_world)
+    if R.shape[-2:] != (3, 3) or t.shape[-1:] != (3,) or R.shape[:-2] != t.shape[:-1]:
+        raise ValueError(f"mirror_poses_x needs R (..., 3, 3) and t (..., 3) with one batch "
+                         f"shape, got {tuple(R.shape)} and {tuple(t.shape)}")
     s = torch.tensor((-1.0, 1.0, 1.0), dtype=R.dtype, device=R.device)
-    R2 = s[:, None] * R * s  # S R S: row i and column j scaled by s_i s_j
-    t2 = t * s.to(t.dtype)
-    p2 = p.clone()
-    p2[..., 0] = torch.as_tensor(image_width, dtype=p.dtype, device=p.device) - p[..., 0]
-    return R2, t2, p2
+    return s[:, None] * R * s, t * s.to(t.dtype)  # S R S: row i, column j scaled by s_i s_j
+
+
+def mirror_principal_x(principal_px: torch.Tensor,
+                       image_width: float | torch.Tensor) -> torch.Tensor:
+    """The principal points of :func:`mirror_x`: ``cx' = W - cx``, ``cy`` unchanged.
+    ``principal_px (..., 2)`` in pixels, ``image_width`` a number or broadcastable to
+    ``(...)``."""
+    p = torch.as_tensor(principal_px)
+    if p.shape[-1:] != (2,):
+        raise ValueError(f"mirror_principal_x needs principal_px (..., 2), got {tuple(p.shape)}")
+    out = p.clone()
+    out[..., 0] = torch.as_tensor(image_width, dtype=p.dtype, device=p.device) - p[..., 0]
+    return out
 
 
 def camera_centres(R_cam_from_world: torch.Tensor, t_cam_from_world: torch.Tensor) -> torch.Tensor:

@@ -71,13 +71,9 @@ class EnsemblePredictor(Predictor):
         counts = member_counts(k, len(self.members))
         # one seed per member, all drawn first, so member m's stream does not depend on K
         seeds = torch.randint(0, 2**62, (len(self.members),), generator=generator).tolist()
-        preds: list[Prediction | None] = []
-        for member, count, seed in zip(self.members, counts, seeds):
-            if count == 0:
-                preds.append(None)
-                continue
-            g = torch.Generator().manual_seed(int(seed))
-            p = member.predict(item, count, g)
+        preds: list[Prediction] = []
+        for member, count, seed in zip(self.members, counts, seeds):  # every count >= 1
+            p = member.predict(item, count, torch.Generator().manual_seed(int(seed)))
             if p.num_hypotheses != count:
                 raise ValueError(f"ensemble member {member.name!r} gave {p.num_hypotheses} "
                                  f"hypotheses, asked for {count}")
@@ -86,9 +82,8 @@ class EnsemblePredictor(Predictor):
         R = torch.stack([preds[m].R_cam_from_world[i] for m, i in order])
         t = torch.stack([preds[m].t_cam_from_world[i] for m, i in order])
         valid = torch.stack([preds[m].valid[i] for m, i in order])
-        used = [p for p in preds if p is not None]
-        extra: dict[str, Any] = {"members_used": len(used)}
+        extra: dict[str, Any] = {"members_used": len(preds)}
         for key in ("time_backbone_s", "time_flow_s", "time_total_s"):
-            if all(key in p.extra for p in used):
-                extra[key] = float(sum(p.extra[key] for p in used))
+            if all(key in p.extra for p in preds):
+                extra[key] = float(sum(p.extra[key] for p in preds))
         return Prediction(R, t, valid, extra)

@@ -20,22 +20,15 @@ from typing import Any
 
 import torch
 
-from quacamfm.geometry.cameras import mirror_x
+from quacamfm.geometry.cameras import mirror_poses_x, mirror_principal_x
 
 from .predictor import Prediction, Predictor
+from .wrappers import WrappingPredictor
 
 __all__ = ["MirroredPredictor", "mirror_item"]
 
 #: item keys that refer to the original image files, not to the crops
 FILE_KEYS = ("paths", "crop_box_px", "frame_keys")
-
-
-def _mirror_poses(R: torch.Tensor, t: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """``(S R S, S t)``: the poses of :func:`~quacamfm.geometry.cameras.mirror_x` (an
-    involution, so it also mirrors them back)."""
-    R, t = torch.as_tensor(R), torch.as_tensor(t)
-    R2, t2, _ = mirror_x(R, t, torch.zeros(*R.shape[:-2], 2, dtype=R.dtype), 0.0)
-    return R2, t2
 
 
 def mirror_item(item: dict[str, Any]) -> dict[str, Any]:
@@ -51,18 +44,17 @@ def mirror_item(item: dict[str, Any]) -> dict[str, Any]:
         if "image_hw" not in item:
             raise ValueError("mirrored: the item has principal_px but no image_hw, so the "
                              "mirrored principal points are unknown")
-        p = torch.as_tensor(item["principal_px"])
-        out["principal_px"] = p.clone()
-        out["principal_px"][..., 0] = torch.as_tensor(item["image_hw"], dtype=p.dtype)[..., 1] \
-            - p[..., 0]
+        width = torch.as_tensor(item["image_hw"])[..., 1]
+        out["principal_px"] = mirror_principal_x(item["principal_px"], width)
     if "R_cam_from_world" in item and "t_cam_from_world" in item:
-        out["R_cam_from_world"], out["t_cam_from_world"] = _mirror_poses(
+        out["R_cam_from_world"], out["t_cam_from_world"] = mirror_poses_x(
             item["R_cam_from_world"], item["t_cam_from_world"])
     return out
 
 
-class MirroredPredictor(Predictor):
-    """The inner predictor on :func:`mirror_item`, its poses mirrored back (module docstring)."""
+class MirroredPredictor(WrappingPredictor):
+    """The inner predictor on :func:`mirror_item`, its poses mirrored back (module docstring).
+    It does not record the path (``can_record`` is False)."""
 
     method = "mirrored"
 
@@ -71,24 +63,12 @@ class MirroredPredictor(Predictor):
             raise ValueError(f"mirrored: {inner.name!r} reads the original image files (matching "
                              "or COLMAP), which mirrored: does not mirror; wrap a method that "
                              "reads only the crops (e.g. quacamfm:RUN)")
-        super().__init__(inner.device)
-        self.inner = inner
-        self.name = f"{self.method}({inner.name})"
-        self.needs_images = inner.needs_images
-        self.image_size = inner.image_size
+        super().__init__(inner)
         self.can_record = False
-        self.config = {"method": self.method, "inner": dict(inner.config)}
 
-    def predict(
-        self, item: dict[str, Any], num_hypotheses: int, generator: torch.Generator,
-        record: bool = False,
-    ) -> Prediction:
-        self.check_record(record)
-        p = self.inner.predict(mirror_item(item), num_hypotheses, generator)
-        R, t = _mirror_poses(p.R_cam_from_world, p.t_cam_from_world)
-        return Prediction(R, t, p.valid.clone(), dict(p.extra))
+    def prepare(self, item: dict[str, Any]) -> dict[str, Any]:
+        return mirror_item(item)
 
-    def floor_parts(
-        self, item: dict[str, Any], num_hypotheses: int, generator: torch.Generator
-    ) -> dict[str, Any] | None:
-        return self.inner.floor_parts(mirror_item(item), num_hypotheses, generator)
+    def transform(self, pred: Prediction) -> Prediction:
+        R, t = mirror_poses_x(pred.R_cam_from_world, pred.t_cam_from_world)
+        return Prediction(R, t, pred.valid.clone(), dict(pred.extra))

@@ -1,6 +1,7 @@
 """Predictors that transform another predictor's K hypotheses: ``medoid:`` and ``consensus:``.
 
-A wrapper asks its inner predictor for K hypotheses and re-orders or aggregates them; the
+A wrapper asks its inner predictor for K hypotheses (of the item, or of the item its
+:meth:`~WrappingPredictor.prepare` makes) and re-orders, aggregates or maps them; the
 harness' ``"first"`` selection then reports the medoid (or the consensus) of K. Timings,
 :meth:`~quacamfm.inference.predictor.Predictor.floor_parts`, image needs and the ability to
 record the path are the inner method's.
@@ -35,6 +36,10 @@ class WrappingPredictor(Predictor):
         self.reads_files = inner.reads_files
         self.config = {"method": self.method, "inner": dict(inner.config)}
 
+    def prepare(self, item: dict[str, Any]) -> dict[str, Any]:
+        """The item the inner predictor sees (the item itself unless a subclass changes it)."""
+        return item
+
     def transform(self, pred: Prediction) -> Prediction:
         raise NotImplementedError
 
@@ -43,12 +48,13 @@ class WrappingPredictor(Predictor):
         record: bool = False,
     ) -> Prediction:
         self.check_record(record)
-        return self.transform(self.inner.predict(item, num_hypotheses, generator, record=record))
+        return self.transform(self.inner.predict(self.prepare(item), num_hypotheses, generator,
+                                                 record=record))
 
     def floor_parts(
         self, item: dict[str, Any], num_hypotheses: int, generator: torch.Generator
     ) -> dict[str, Any] | None:
-        return self.inner.floor_parts(item, num_hypotheses, generator)
+        return self.inner.floor_parts(self.prepare(item), num_hypotheses, generator)
 
 
 class MedoidPredictor(WrappingPredictor):
