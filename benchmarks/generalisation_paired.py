@@ -16,7 +16,9 @@ the item-to-item spread; this says whether it is.
 subset of photos and sampling seed), with means, on how many subsets A is higher and lower, and
 the Wilcoxon and sign-flip p over the paired subset figures; runs evaluated differently
 (data, frames, steps, ``--focal-guess``, ...) are refused. The subsets of one photo set overlap,
-so these p are a guide, not exact tests.
+so these p are a guide, not exact tests. Runs with different numbers of hypotheses are refused
+too, unless ``--any-hypotheses`` says that the first hypothesis of each is what is compared
+(e.g. a consensus of 6 against a single draw of the same checkpoint).
 
 A run folder that evaluated several methods together (one ``quacamfm eval`` with several
 ``--method``) is read with ``--label-a`` / ``--label-b``, the table labels to compare; A and B
@@ -123,7 +125,10 @@ def sign_flip_p(diff: np.ndarray, resamples: int = 200_000) -> float:
 
 
 def compare_subsets(a: Path, b: Path, sets: list[str], label_a: str | None = None,
-                    label_b: str | None = None) -> str:
+                    label_b: str | None = None, any_hypotheses: bool = False) -> str:
+    """The subset-by-subset table; ``any_hypotheses`` pairs runs that drew different numbers of
+    hypotheses (their first hypotheses are compared), which are refused otherwise."""
+    keys = tuple(k for k in _PAIRED_CONFIG if not (any_hypotheses and k == "num_hypotheses"))
     rows = []
     for name in sets:
         ra, rb = _subset_rra(a, name, label_a), _subset_rra(b, name, label_b)
@@ -131,9 +136,9 @@ def compare_subsets(a: Path, b: Path, sets: list[str], label_a: str | None = Non
         if not seeds:
             raise ValueError(f"set {name!r}: {a} and {b} share no subset ({name}_seed*)")
         for k in seeds:
-            if ra[k][1] != rb[k][1]:
-                diff = {key: (ra[k][1][key], rb[k][1][key]) for key in _PAIRED_CONFIG
-                        if ra[k][1][key] != rb[k][1][key]}
+            diff = {key: (ra[k][1][key], rb[k][1][key]) for key in keys
+                    if ra[k][1][key] != rb[k][1][key]}
+            if diff:
                 raise ValueError(f"set {name!r}, seed {k}: {a} and {b} were not evaluated alike "
                                  f"({diff}); they cannot be paired")
         x = np.array([ra[k][0] for k in seeds])
@@ -162,11 +167,16 @@ def main() -> None:
                     help="real photo sets compared subset by subset (e.g. apple,fox) instead")
     ap.add_argument("--label-a", help="the method of A to read, if A holds several")
     ap.add_argument("--label-b", help="the method of B to read, if B holds several")
+    ap.add_argument("--any-hypotheses", action="store_true",
+                    help="with --subsets: pair runs that drew different numbers of hypotheses "
+                         "(the first hypothesis of each is compared)")
     ap.add_argument("--out", type=Path)
     args = ap.parse_args()
+    if args.any_hypotheses and not args.subsets:
+        ap.error("--any-hypotheses goes with --subsets")
     if args.subsets:
         text = compare_subsets(args.a, args.b, [s for s in args.subsets.split(",") if s],
-                               args.label_a, args.label_b)
+                               args.label_a, args.label_b, args.any_hypotheses)
     else:
         text = compare(args.a, args.b, [s for s in args.sets.split(",") if s],
                        args.label_a, args.label_b)

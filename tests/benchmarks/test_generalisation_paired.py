@@ -1,0 +1,56 @@
+"""The subset-by-subset pairing of ``benchmarks/generalisation_paired.py``."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+from pathlib import Path
+
+import pytest
+
+_SCRIPT = Path(__file__).resolve().parents[2] / "benchmarks" / "generalisation_paired.py"
+
+
+@pytest.fixture(scope="module")
+def paired():
+    spec = importlib.util.spec_from_file_location("generalisation_paired", _SCRIPT)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _write_run(root: Path, rra: list[float], hypotheses: int, frames: int = 10) -> Path:
+    for seed, value in enumerate(rra):
+        folder = root / f"apple_seed{seed}"
+        folder.mkdir(parents=True)
+        (folder / "metrics.json").write_text(json.dumps({
+            "methods": ["M"],
+            "config": {"dataset": "co3d:apple", "frames": frames, "num_hypotheses": hypotheses,
+                       "steps": 30, "solver": "euler", "dataset_options": {}},
+            "results": [{"protocol": "posediffusion", "selection": "first", "method": "M",
+                         "mean": {"RRA@15": value}}],
+        }))
+    return root
+
+
+def test_subsets_pair_by_seed(paired, tmp_path):
+    a = _write_run(tmp_path / "a", [20.0, 30.0, 40.0], 1)
+    b = _write_run(tmp_path / "b", [10.0, 30.0, 20.0], 1)
+    row = paired.compare_subsets(a, b, ["apple"]).splitlines()[-1]
+    assert row.startswith("| apple | 3 | 30.0 / 20.0 | 2 | 0 |")
+
+
+def test_different_hypothesis_counts_refused_unless_asked(paired, tmp_path):
+    a = _write_run(tmp_path / "a", [20.0, 30.0], 6)
+    b = _write_run(tmp_path / "b", [10.0, 30.0], 1)
+    with pytest.raises(ValueError, match="num_hypotheses"):
+        paired.compare_subsets(a, b, ["apple"])
+    row = paired.compare_subsets(a, b, ["apple"], any_hypotheses=True).splitlines()[-1]
+    assert row.startswith("| apple | 2 | 25.0 / 20.0 | 1 | 0 |")
+
+
+def test_any_hypotheses_still_refuses_other_differences(paired, tmp_path):
+    a = _write_run(tmp_path / "a", [20.0], 6, frames=10)
+    b = _write_run(tmp_path / "b", [10.0], 1, frames=20)
+    with pytest.raises(ValueError, match="frames"):
+        paired.compare_subsets(a, b, ["apple"], any_hypotheses=True)
