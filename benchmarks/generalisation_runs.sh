@@ -598,3 +598,45 @@ OMP_NUM_THREADS=1 QUACAMFM_DATA=data/synth_arc PYTHONPATH=src \
 } > docs/generalisation/aggregation/paired_rel_seed1.md
 PYTHONPATH=src python benchmarks/generalisation.py report out/gen_x/RelArc16kSeed1 \
   --out docs/generalisation/aggregation/rel_seed1
+# aggregation against the first hypothesis of the same checkpoint on the real photos, subset by
+# subset (--any-hypotheses: a consensus of 6 against a single draw)
+for x in "gen_ens20 Arc16k C3" "gen_ens20 MirrorArc16k CM" "gen_tta20 Arc16k TA" \
+  "gen_tta20 MirrorArc16k TM" "gen_ens20_old Old Old6" "gen_tta20 Old OldT" \
+  "gen_lev20 MirrorArc24k TM24" "gen_lev20 RelArc16k TRel"; do
+  set -- $x
+  python $P out/$1 out/gen_x20/$2 --subsets apple,fox --label-a $3 --any-hypotheses; echo
+done > docs/generalisation/aggregation/paired_first.md
+# 18. MirrorArc24k at a second seed and at twice its steps (docs/generalisation/budget48k.md,
+#     checks fixed before the results), one thread each, side by side
+M24="$ARC --set data.mirror=0.5 --set feature_cache_dir=data/feature_cache_arc_mirror"
+OMP_NUM_THREADS=1 quacamfm train $M24 --steps 24000 --seed 1 \
+  --out runs/v22_arc_mirror24k_seed1 &
+OMP_NUM_THREADS=1 quacamfm train $M24 --steps 48000 --out runs/v22_arc_mirror48k &
+wait
+evm MirrorArc24kSeed1 quacamfm:runs/v22_arc_mirror24k_seed1 &
+evm MirrorArc48k quacamfm:runs/v22_arc_mirror48k &
+wait
+for run in v22_arc_mirror24k_seed1 v22_arc_mirror48k; do
+  OMP_NUM_THREADS=1 QUACAMFM_DATA=data/synth_arc PYTHONPATH=src \
+    python benchmarks/diagnostics/train_eval.py runs/$run data/feature_cache_arc
+done
+r48=quacamfm:runs/v22_arc_mirror48k
+agg b48 heldout $H TM48=consensus:ensemble:$r48+mirrored:$r48
+g20 out/gen_b48_20 TM48=consensus:ensemble:$r48+mirrored:$r48
+{
+  python $P out/gen_x/MirrorArc24kSeed1 out/gen_x/MirrorArc16kSeed1 --sets heldout,v22test
+  python $P out/gen_x20/MirrorArc24kSeed1 out/gen_x20/MirrorArc16kSeed1 --subsets apple,fox
+  python $P out/gen_x/MirrorArc48k out/gen_x/MirrorArc24k --sets heldout,v22test
+  python $P out/gen_x20/MirrorArc48k out/gen_x20/MirrorArc24k --subsets apple,fox
+  python $P out/gen_agg/b48 out/gen_x/MirrorArc48k --sets heldout --label-a TM48
+  python $P out/gen_agg/b48 out/gen_agg/lev --sets heldout --label-a TM48 --label-b TM24
+  python $P out/gen_b48_20 out/gen_x20/MirrorArc48k --subsets apple,fox --label-a TM48 \
+    --any-hypotheses
+  python $P out/gen_b48_20 out/gen_lev20 --subsets apple,fox --label-a TM48 --label-b TM24
+  python $P out/gen_x/MirrorArc48k out/gen_agg/old1 --sets heldout
+  python $P out/gen_x20/MirrorArc48k out/gen_x20/Old --subsets apple,fox
+} > docs/generalisation/budget48k/paired.md
+PYTHONPATH=src python benchmarks/generalisation.py report out/gen_x/{MirrorArc24kSeed1,MirrorArc48k} \
+  out/gen_agg/b48 --out docs/generalisation/budget48k/synthetic
+PYTHONPATH=src python benchmarks/generalisation.py report out/gen_x20/{MirrorArc24kSeed1,MirrorArc48k} \
+  out/gen_b48_20 --out docs/generalisation/budget48k/draws20
