@@ -620,12 +620,25 @@ for run in v22_arc_mirror24k_seed1 v22_arc_mirror48k; do
   OMP_NUM_THREADS=1 QUACAMFM_DATA=data/synth_arc PYTHONPATH=src \
     python benchmarks/diagnostics/train_eval.py runs/$run data/feature_cache_arc
 done
-r48=quacamfm:runs/v22_arc_mirror48k
+OMP_NUM_THREADS=1 sweeps MirrorArc48k runs/v22_arc_mirror48k mirror48k
+for x in steps solver10; do
+  cp out/sweep_mirror48k_${x}_heldout/tables.md docs/generalisation/sweep_mirror48k_${x}_heldout.md
+  cp out/sweep_mirror48k_${x}_heldout/metrics.json docs/generalisation/sweep_mirror48k_${x}_heldout.json
+done
+r48=quacamfm:runs/v22_arc_mirror48k; s1=quacamfm:runs/v22_arc_mirror24k_seed1
+agg b24s1 heldout $H TM24Seed1=consensus:ensemble:$s1+mirrored:$s1
+g20 out/gen_b24s1_20 TM24Seed1=consensus:ensemble:$s1+mirrored:$s1
 agg b48 heldout $H TM48=consensus:ensemble:$r48+mirrored:$r48
 g20 out/gen_b48_20 TM48=consensus:ensemble:$r48+mirrored:$r48
 {
   python $P out/gen_x/MirrorArc24kSeed1 out/gen_x/MirrorArc16kSeed1 --sets heldout,v22test
   python $P out/gen_x20/MirrorArc24kSeed1 out/gen_x20/MirrorArc16kSeed1 --subsets apple,fox
+  python $P out/gen_x20/MirrorArc24kSeed1 out/gen_x20/Old --subsets apple,fox
+  python $P out/gen_x/MirrorArc24kSeed1 out/gen_x/MirrorArc24k --sets heldout,v22test
+  python $P out/gen_agg/b24s1 out/gen_x/MirrorArc24kSeed1 --sets heldout --label-a TM24Seed1
+  python $P out/gen_agg/b24s1 out/gen_agg/lev --sets heldout --label-a TM24Seed1 --label-b TM24
+  python $P out/gen_b24s1_20 out/gen_x20/MirrorArc24kSeed1 --subsets apple,fox \
+    --label-a TM24Seed1 --any-hypotheses
   python $P out/gen_x/MirrorArc48k out/gen_x/MirrorArc24k --sets heldout,v22test
   python $P out/gen_x20/MirrorArc48k out/gen_x20/MirrorArc24k --subsets apple,fox
   python $P out/gen_agg/b48 out/gen_x/MirrorArc48k --sets heldout --label-a TM48
@@ -637,6 +650,6 @@ g20 out/gen_b48_20 TM48=consensus:ensemble:$r48+mirrored:$r48
   python $P out/gen_x20/MirrorArc48k out/gen_x20/Old --subsets apple,fox
 } > docs/generalisation/budget48k/paired.md
 PYTHONPATH=src python benchmarks/generalisation.py report out/gen_x/{MirrorArc24kSeed1,MirrorArc48k} \
-  out/gen_agg/b48 --out docs/generalisation/budget48k/synthetic
+  out/gen_agg/b24s1 out/gen_agg/b48 --out docs/generalisation/budget48k/synthetic
 PYTHONPATH=src python benchmarks/generalisation.py report out/gen_x20/{MirrorArc24kSeed1,MirrorArc48k} \
-  out/gen_b48_20 --out docs/generalisation/budget48k/draws20
+  out/gen_b24s1_20 out/gen_b48_20 --out docs/generalisation/budget48k/draws20
