@@ -629,6 +629,7 @@ r48=quacamfm:runs/v22_arc_mirror48k; s1=quacamfm:runs/v22_arc_mirror24k_seed1
 agg b24s1 heldout $H TM24Seed1=consensus:ensemble:$s1+mirrored:$s1
 g20 out/gen_b24s1_20 TM24Seed1=consensus:ensemble:$s1+mirrored:$s1
 agg b48 heldout $H TM48=consensus:ensemble:$r48+mirrored:$r48
+agg b48 v22test $V TM48=consensus:ensemble:$r48+mirrored:$r48
 g20 out/gen_b48_20 TM48=consensus:ensemble:$r48+mirrored:$r48
 {
   python $P out/gen_x/MirrorArc24kSeed1 out/gen_x/MirrorArc16kSeed1 --sets heldout,v22test
@@ -648,6 +649,7 @@ g20 out/gen_b48_20 TM48=consensus:ensemble:$r48+mirrored:$r48
   python $P out/gen_b48_20 out/gen_lev20 --subsets apple,fox --label-a TM48 --label-b TM24
   python $P out/gen_x/MirrorArc48k out/gen_agg/old1 --sets heldout
   python $P out/gen_x20/MirrorArc48k out/gen_x20/Old --subsets apple,fox
+  python $P out/gen_x20/MirrorArc24k out/gen_x20/Old --subsets apple,fox
 } > docs/generalisation/budget48k/paired.md
 PYTHONPATH=src python benchmarks/generalisation.py report out/gen_x/{MirrorArc24kSeed1,MirrorArc48k} \
   out/gen_agg/b24s1 out/gen_agg/b48 --out docs/generalisation/budget48k/synthetic
