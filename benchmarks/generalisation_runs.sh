@@ -655,3 +655,28 @@ PYTHONPATH=src python benchmarks/generalisation.py report out/gen_x/{MirrorArc24
   out/gen_agg/b24s1 out/gen_agg/b48 --out docs/generalisation/budget48k/synthetic
 PYTHONPATH=src python benchmarks/generalisation.py report out/gen_x20/{MirrorArc24kSeed1,MirrorArc48k} \
   out/gen_b24s1_20 out/gen_b48_20 --out docs/generalisation/budget48k/draws20
+# 19. the paper's claims on version 2.2 with mirror images (docs/generalisation/claims_v22.md,
+#     fixed before the results): the four methods with MirrorArc24k's command at 8,000 steps,
+#     one thread each, two at a time; scored on the held-out style and the v2.2 test split
+OMP_NUM_THREADS=1 quacamfm train $M24 --steps 8000 --out runs/c22_quacamfm &
+OMP_NUM_THREADS=1 quacamfm train $M24 --steps 8000 --rotation-path lerp --out runs/c22_lerp &
+wait
+OMP_NUM_THREADS=1 quacamfm train $M24 --steps 8000 --method posereg --out runs/c22_posereg &
+OMP_NUM_THREADS=1 quacamfm train $M24 --steps 8000 --method diffusion --out runs/c22_diffusion &
+wait
+ev22() {
+  OMP_NUM_THREADS=1 PYTHONPATH=src python benchmarks/generalisation.py --out out/gen_c22/$1 \
+    --method "$1=$2" --sets heldout --max-sequences 100
+  OMP_NUM_THREADS=1 quacamfm eval --method "$1=$2" --data $V --frames 10 --max-sequences 25 \
+    --protocol posediffusion --no-plots --out out/gen_c22/$1/v22test
+  OMP_NUM_THREADS=1 PYTHONPATH=src python benchmarks/generalisation.py --out out/gen_c22/$1 \
+    --method "$1=$2" --sets apple,fox --draws 5
+}
+(ev22 QuacamFM quacamfm:runs/c22_quacamfm; ev22 Lerp quacamfm-lerp:runs/c22_lerp) &
+(ev22 Diffusion diffusion:runs/c22_diffusion; ev22 PoseReg posereg:runs/c22_posereg) &
+wait
+for m in Lerp Diffusion PoseReg; do
+  python $P out/gen_c22/QuacamFM out/gen_c22/$m --sets heldout,v22test
+done > docs/generalisation/claims_v22/paired.md
+PYTHONPATH=src python benchmarks/generalisation.py report out/gen_c22/{QuacamFM,Lerp,PoseReg,Diffusion} \
+  --out docs/generalisation/claims_v22
