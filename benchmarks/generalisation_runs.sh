@@ -680,3 +680,17 @@ for m in Lerp Diffusion PoseReg; do
 done > docs/generalisation/claims_v22/paired.md
 PYTHONPATH=src python benchmarks/generalisation.py report out/gen_c22/{QuacamFM,Lerp,PoseReg,Diffusion} \
   --out docs/generalisation/claims_v22
+# the claims runs with test-time aggregation on the held-out style (added after the results
+# above, not one of the fixed rules): QuacamFM's consensus of 6 (CQ) and with mirror images
+# (TQ), PoseReg with its mirror image (TP: its draws are identical, so 2 distinct answers)
+Q=quacamfm:runs/c22_quacamfm; PR=posereg:runs/c22_posereg
+agg c22q heldout $H CQ=consensus:$Q TQ=consensus:ensemble:$Q+mirrored:$Q &
+agg c22p heldout $H TP=consensus:ensemble:$PR+mirrored:$PR &
+wait
+{
+  python $P out/gen_agg/c22q out/gen_c22/QuacamFM --sets heldout --label-a CQ
+  python $P out/gen_agg/c22q out/gen_c22/QuacamFM --sets heldout --label-a TQ
+  python $P out/gen_agg/c22p out/gen_c22/PoseReg --sets heldout --label-a TP
+  python $P out/gen_agg/c22q out/gen_c22/PoseReg --sets heldout --label-a TQ
+  python $P out/gen_agg/c22q out/gen_agg/c22p --sets heldout --label-a TQ --label-b TP
+} > docs/generalisation/claims_v22/paired_aggregation.md
