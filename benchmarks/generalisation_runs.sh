@@ -687,10 +687,16 @@ Q=quacamfm:runs/c22_quacamfm; PR=posereg:runs/c22_posereg
 agg c22q heldout $H CQ=consensus:$Q TQ=consensus:ensemble:$Q+mirrored:$Q &
 agg c22p heldout $H TP=consensus:ensemble:$PR+mirrored:$PR &
 wait
+L=quacamfm-lerp:runs/c22_lerp; DF=diffusion:runs/c22_diffusion
+agg c22l heldout $H TL=consensus:ensemble:$L+mirrored:$L &
+agg c22d heldout $H TD=consensus:ensemble:$DF+mirrored:$DF &
+wait
 {
   python $P out/gen_agg/c22q out/gen_c22/QuacamFM --sets heldout --label-a CQ
   python $P out/gen_agg/c22q out/gen_c22/QuacamFM --sets heldout --label-a TQ
   python $P out/gen_agg/c22p out/gen_c22/PoseReg --sets heldout --label-a TP
   python $P out/gen_agg/c22q out/gen_c22/PoseReg --sets heldout --label-a TQ
   python $P out/gen_agg/c22q out/gen_agg/c22p --sets heldout --label-a TQ --label-b TP
+  python $P out/gen_agg/c22q out/gen_agg/c22l --sets heldout --label-a TQ --label-b TL
+  python $P out/gen_agg/c22q out/gen_agg/c22d --sets heldout --label-a TQ --label-b TD
 } > docs/generalisation/claims_v22/paired_aggregation.md
