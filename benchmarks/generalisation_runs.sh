@@ -616,9 +616,12 @@ wait
 evm MirrorArc24kSeed1 quacamfm:runs/v22_arc_mirror24k_seed1 &
 evm MirrorArc48k quacamfm:runs/v22_arc_mirror48k &
 wait
-for run in v22_arc_mirror24k_seed1 v22_arc_mirror48k; do
+# memorisation (200 training sequences), into out/gen_x/LABEL/train_eval.txt as it was run
+for x in "MirrorArc24kSeed1 v22_arc_mirror24k_seed1" "MirrorArc48k v22_arc_mirror48k"; do
+  set -- $x
   OMP_NUM_THREADS=1 QUACAMFM_DATA=data/synth_arc PYTHONPATH=src \
-    python benchmarks/diagnostics/train_eval.py runs/$run data/feature_cache_arc
+    python benchmarks/diagnostics/train_eval.py runs/$2 data/feature_cache_arc \
+    > out/gen_x/$1/train_eval.txt
 done
 OMP_NUM_THREADS=1 sweeps MirrorArc48k runs/v22_arc_mirror48k mirror48k
 for x in steps solver10; do
