@@ -68,6 +68,13 @@ class ModelConfig:
     num_heads: int = _f(8, "attention heads per layer (must divide d_model)")
     ffn_dim: int = _f(1024, "hidden size of the transformer feed-forward blocks")
     dropout: float = _f(0.0, "dropout inside the transformer")
+    feature_dropout: float = _f(
+        0.0,
+        "training only: dropout on the (standardised) image feature of every frame before it is "
+        "tokenised, each channel zeroed with this probability and the rest scaled by 1 / (1 - p), "
+        "so the trunk cannot rest on a few appearance channels; the focal channels are never "
+        "dropped; 0 = off",
+    )
     tokens: str = _f(
         "frame",
         "trunk tokens: 'frame' = one token per frame (image feature + pose + time); 'patch' = "
@@ -152,6 +159,10 @@ class ModelConfig:
             )
         if not 0.0 <= self.dropout < 1.0:
             raise ValueError(f"ModelConfig.dropout must be in [0, 1), got {self.dropout}")
+        if not 0.0 <= self.feature_dropout < 1.0:
+            raise ValueError(
+                f"ModelConfig.feature_dropout must be in [0, 1), got {self.feature_dropout}"
+            )
         self._check_tokens()
         if not isinstance(self.focal_input, bool):
             raise ValueError(

@@ -168,8 +168,9 @@ class FrameTokenTransformer(nn.Module):
         pose_dim: size P of the per-frame pose input (0: no pose input, e.g. pose regression).
         out_dims: head name -> output size, e.g. ``{"rot": 3, "trans": 3}``.
         cfg: uses ``d_model``, ``num_layers``, ``num_heads``, ``ffn_dim``, ``dropout``,
-            ``feature_standardize``, ``tokens`` (and for ``"patch"`` / ``"context"``:
-            ``feature_grid``, ``patch_pool``; for ``"context"``: ``context_layers``).
+            ``feature_dropout``, ``feature_standardize``, ``tokens`` (and for ``"patch"`` /
+            ``"context"``: ``feature_grid``, ``patch_pool``; for ``"context"``:
+            ``context_layers``).
         use_time: add the time embedding (``forward`` then requires ``t``).
     """
 
@@ -199,6 +200,10 @@ class FrameTokenTransformer(nn.Module):
             nn.Sequential(nn.Linear(FOCAL_CHANNELS, d), nn.GELU(), nn.Linear(d, d))
             if self.focal_input else None
         )
+        #: training-time dropout of the image-feature channels (None at p = 0: the model, its
+        #: state dict and its random draws are then those of a model without the option)
+        p_drop = float(getattr(cfg, "feature_dropout", 0.0))
+        self.feat_drop = nn.Dropout(p_drop) if p_drop > 0 else None
         if self.standardize:
             self.register_buffer("feat_mean", torch.zeros(feat_dim))
             self.register_buffer("feat_std", torch.ones(feat_dim))
@@ -290,6 +295,8 @@ class FrameTokenTransformer(nn.Module):
         feats = feats[..., :self.feat_dim]
         if self.standardize:  # on the flat vector, before any reshape
             feats = (feats - self.feat_mean.to(feats)) / self.feat_std.to(feats)
+        if self.feat_drop is not None:  # after the standardisation, the focal channels untouched
+            feats = self.feat_drop(feats)
         if self.tokens == "patch":
             tok = embed_patches(self, self.patches.cells(feats))
         else:
