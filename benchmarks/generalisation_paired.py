@@ -9,16 +9,17 @@ Reads ``A/<set>/metrics.json`` and ``B/<set>/metrics.json`` (written by
 on the items both have, the per-item mean rotation and translation-direction errors of the
 first hypothesis: medians, on how many items A is lower, and the two-sided Wilcoxon
 signed-rank p-value. A difference of a point or two in RRA@15 over 100 items is often within
-the item-to-item spread; this says whether it is.
+the item-to-item spread; this says whether it is. Runs evaluated differently (data, frames,
+steps, solver, dataset options) are refused, since their items would pair silently by index.
 
 ``--subsets apple,fox`` compares the real photo sets subset by subset instead: the RRA@15 of
 ``A/<set>_seed<k>`` against ``B/<set>_seed<k>`` for every seed k both have (the same random
 subset of photos and sampling seed), with means, on how many subsets A is higher and lower, and
 the Wilcoxon and sign-flip p over the paired subset figures; runs evaluated differently
 (data, frames, steps, ``--focal-guess``, ...) are refused. The subsets of one photo set overlap,
-so these p are a guide, not exact tests. Runs with different numbers of hypotheses are refused
-too, unless ``--any-hypotheses`` says that the first hypothesis of each is what is compared
-(e.g. a consensus of 6 against a single draw of the same checkpoint).
+so these p are a guide, not exact tests. In both modes, runs with different numbers of
+hypotheses are refused too, unless ``--any-hypotheses`` says that the first hypothesis of each
+is what is compared (e.g. a consensus of 6 against a single draw of the same checkpoint).
 
 A run folder that evaluated several methods together (one ``quacamfm eval`` with several
 ``--method``) is read with ``--label-a`` / ``--label-b``, the table labels to compare; A and B
@@ -49,24 +50,49 @@ def _method(path: Path, d: dict, label: str | None) -> str:
     return label
 
 
+#: config entries two runs must share to be paired (the seed is a subset's own, or only the
+#: sampling noise of a synthetic item, which pairing by item keeps fair)
+_PAIRED_CONFIG = ("dataset", "frames", "num_hypotheses", "steps", "solver", "dataset_options")
+
+
+def _paired_keys(any_hypotheses: bool) -> tuple[str, ...]:
+    """The config entries that must agree; ``any_hypotheses`` drops the number of hypotheses
+    (the first hypothesis of each run is compared)."""
+    return tuple(k for k in _PAIRED_CONFIG if not (any_hypotheses and k == "num_hypotheses"))
+
+
+def _check_alike(what: str, a: Path, b: Path, cfg_a: dict, cfg_b: dict,
+                 keys: tuple[str, ...]) -> None:
+    """Refuse to pair two runs whose configs differ in ``keys``, naming the entries."""
+    diff = {k: (cfg_a.get(k), cfg_b.get(k)) for k in keys if cfg_a.get(k) != cfg_b.get(k)}
+    if diff:
+        raise ValueError(f"{what}: {a} and {b} were not evaluated alike ({diff}); they cannot "
+                         "be paired")
+
+
 def _errors(run: Path, name: str, label: str | None = None
-            ) -> tuple[str, dict[tuple[int, str], tuple[float, float]]]:
+            ) -> tuple[str, dict, dict[tuple[int, str], tuple[float, float]]]:
+    """``(method, config, {(index, sequence): (rotation, translation error)})`` of the first
+    hypothesis in ``run/<name>/metrics.json``."""
     path = run / name / "metrics.json"
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no results of set {name!r} for {run}")
     d = json.loads(path.read_text())
     method = _method(path, d, label)
-    return method, {(s["index"], s["sequence"]): (s["mean_rot_err_deg_first"],
-                                                  s["mean_trans_err_deg_first"])
-                    for s in d["samples"] if s.get("method", method) == method}
+    return method, d["config"], {(s["index"], s["sequence"]): (s["mean_rot_err_deg_first"],
+                                                               s["mean_trans_err_deg_first"])
+                                 for s in d["samples"] if s.get("method", method) == method}
 
 
 def compare(a: Path, b: Path, sets: list[str], label_a: str | None = None,
-            label_b: str | None = None) -> str:
+            label_b: str | None = None, any_hypotheses: bool = False) -> str:
+    """The item-by-item table; runs evaluated differently (data, frames, steps, ...) are
+    refused, and so are different numbers of hypotheses unless ``any_hypotheses``."""
     rows = []
     for name in sets:
-        la, ea = _errors(a, name, label_a)
-        lb, eb = _errors(b, name, label_b)
+        la, ca, ea = _errors(a, name, label_a)
+        lb, cb, eb = _errors(b, name, label_b)
+        _check_alike(f"set {name!r}", a, b, ca, cb, _paired_keys(any_hypotheses))
         keys = sorted(set(ea) & set(eb))
         if not keys:
             raise ValueError(f"set {name!r}: {a} and {b} share no test item")
@@ -82,10 +108,6 @@ def compare(a: Path, b: Path, sets: list[str], label_a: str | None = None,
             "| set | items | rotation: medians | A lower | p | translation: medians | A lower "
             "| p |\n|---|---:|---:|---:|---:|---:|---:|---:|")
     return head + "\n" + "\n".join(rows)
-
-
-#: config entries two subset runs must share to be paired (the seed is the subset's own)
-_PAIRED_CONFIG = ("dataset", "frames", "num_hypotheses", "steps", "solver", "dataset_options")
 
 
 def _subset_rra(run: Path, name: str, label: str | None = None
@@ -104,8 +126,7 @@ def _subset_rra(run: Path, name: str, label: str | None = None
         if len(rows) != 1:
             raise ValueError(f"{path}: {len(rows)} first-hypothesis rows (one frame count "
                              "expected)")
-        cfg = {k: d["config"].get(k) for k in _PAIRED_CONFIG}
-        out[int(m.group(1))] = (float(rows[0]["mean"]["RRA@15"]), cfg)
+        out[int(m.group(1))] = (float(rows[0]["mean"]["RRA@15"]), d["config"])
     return out
 
 
@@ -128,7 +149,7 @@ def compare_subsets(a: Path, b: Path, sets: list[str], label_a: str | None = Non
                     label_b: str | None = None, any_hypotheses: bool = False) -> str:
     """The subset-by-subset table; ``any_hypotheses`` pairs runs that drew different numbers of
     hypotheses (their first hypotheses are compared), which are refused otherwise."""
-    keys = tuple(k for k in _PAIRED_CONFIG if not (any_hypotheses and k == "num_hypotheses"))
+    keys = _paired_keys(any_hypotheses)
     rows = []
     for name in sets:
         ra, rb = _subset_rra(a, name, label_a), _subset_rra(b, name, label_b)
@@ -136,11 +157,7 @@ def compare_subsets(a: Path, b: Path, sets: list[str], label_a: str | None = Non
         if not seeds:
             raise ValueError(f"set {name!r}: {a} and {b} share no subset ({name}_seed*)")
         for k in seeds:
-            diff = {key: (ra[k][1][key], rb[k][1][key]) for key in keys
-                    if ra[k][1][key] != rb[k][1][key]}
-            if diff:
-                raise ValueError(f"set {name!r}, seed {k}: {a} and {b} were not evaluated alike "
-                                 f"({diff}); they cannot be paired")
+            _check_alike(f"set {name!r}, seed {k}", a, b, ra[k][1], rb[k][1], keys)
         x = np.array([ra[k][0] for k in seeds])
         y = np.array([rb[k][0] for k in seeds])
         p = wilcoxon(x, y).pvalue if np.any(x != y) else 1.0
@@ -168,18 +185,16 @@ def main() -> None:
     ap.add_argument("--label-a", help="the method of A to read, if A holds several")
     ap.add_argument("--label-b", help="the method of B to read, if B holds several")
     ap.add_argument("--any-hypotheses", action="store_true",
-                    help="with --subsets: pair runs that drew different numbers of hypotheses "
-                         "(the first hypothesis of each is compared)")
+                    help="pair runs that drew different numbers of hypotheses (the first "
+                         "hypothesis of each is compared, e.g. a consensus against one draw)")
     ap.add_argument("--out", type=Path)
     args = ap.parse_args()
-    if args.any_hypotheses and not args.subsets:
-        ap.error("--any-hypotheses goes with --subsets")
     if args.subsets:
         text = compare_subsets(args.a, args.b, [s for s in args.subsets.split(",") if s],
                                args.label_a, args.label_b, args.any_hypotheses)
     else:
         text = compare(args.a, args.b, [s for s in args.sets.split(",") if s],
-                       args.label_a, args.label_b)
+                       args.label_a, args.label_b, args.any_hypotheses)
     print(text)
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -517,10 +517,10 @@ g20 out/gen_tta20 TA=$TA TM=$TM M3T=$M3T OldT=$OT
 # item by item (held-out style) and subset by subset (real photos)
 P=benchmarks/generalisation_paired.py
 {
-  python $P out/gen_agg/ens out/gen_x/Arc16k --sets heldout --label-a C3
-  python $P out/gen_agg/ctrl out/gen_x/MirrorArc16k --sets heldout --label-a CM0
-  python $P out/gen_agg/old out/gen_agg/old1 --sets heldout
-  python $P out/gen_agg/tta out/gen_x/Arc16k --sets heldout --label-a MA
+  python $P out/gen_agg/ens out/gen_x/Arc16k --sets heldout --label-a C3 --any-hypotheses
+  python $P out/gen_agg/ctrl out/gen_x/MirrorArc16k --sets heldout --label-a CM0 --any-hypotheses
+  python $P out/gen_agg/old out/gen_agg/old1 --sets heldout --any-hypotheses
+  python $P out/gen_agg/tta out/gen_x/Arc16k --sets heldout --label-a MA --any-hypotheses
   python $P out/gen_agg/tta out/gen_agg/ens --sets heldout --label-a TA --label-b C3
   python $P out/gen_agg/tta out/gen_agg/ctrl --sets heldout --label-a TM --label-b CM0
   python $P out/gen_agg/tta out/gen_agg/tta --sets heldout --label-a TM --label-b TA
@@ -573,8 +573,8 @@ OMP_NUM_THREADS=1 PYTHONPATH=src python benchmarks/generalisation.py --out out/g
   python $P out/gen_agg/lev out/gen_agg/tta --sets heldout --label-a TRel --label-b TA
   python $P out/gen_lev20 out/gen_tta20 --subsets apple,fox --label-a TM24 --label-b TM
   python $P out/gen_lev20 out/gen_tta20 --subsets apple,fox --label-a TRel --label-b TA
-  python $P out/gen_x/MirrorArc24k out/gen_agg/ctrl --sets heldout --label-b CM0
-  python $P out/gen_agg/lev out/gen_x/MirrorArc24k --sets heldout --label-a TM24
+  python $P out/gen_x/MirrorArc24k out/gen_agg/ctrl --sets heldout --label-b CM0 --any-hypotheses
+  python $P out/gen_agg/lev out/gen_x/MirrorArc24k --sets heldout --label-a TM24 --any-hypotheses
   python $P out/gen_x/RelArc16k out/gen_agg/old1 --sets heldout
   python $P out/gen_x20/RelArc16k out/gen_x20/Old --subsets apple,fox
 } > docs/generalisation/aggregation/paired_levers.md
@@ -639,13 +639,13 @@ g20 out/gen_b48_20 TM48=consensus:ensemble:$r48+mirrored:$r48
   python $P out/gen_x20/MirrorArc24kSeed1 out/gen_x20/MirrorArc16kSeed1 --subsets apple,fox
   python $P out/gen_x20/MirrorArc24kSeed1 out/gen_x20/Old --subsets apple,fox
   python $P out/gen_x/MirrorArc24kSeed1 out/gen_x/MirrorArc24k --sets heldout,v22test
-  python $P out/gen_agg/b24s1 out/gen_x/MirrorArc24kSeed1 --sets heldout --label-a TM24Seed1
+  python $P out/gen_agg/b24s1 out/gen_x/MirrorArc24kSeed1 --sets heldout --label-a TM24Seed1 --any-hypotheses
   python $P out/gen_agg/b24s1 out/gen_agg/lev --sets heldout --label-a TM24Seed1 --label-b TM24
   python $P out/gen_b24s1_20 out/gen_x20/MirrorArc24kSeed1 --subsets apple,fox \
     --label-a TM24Seed1 --any-hypotheses
   python $P out/gen_x/MirrorArc48k out/gen_x/MirrorArc24k --sets heldout,v22test
   python $P out/gen_x20/MirrorArc48k out/gen_x20/MirrorArc24k --subsets apple,fox
-  python $P out/gen_agg/b48 out/gen_x/MirrorArc48k --sets heldout --label-a TM48
+  python $P out/gen_agg/b48 out/gen_x/MirrorArc48k --sets heldout --label-a TM48 --any-hypotheses
   python $P out/gen_agg/b48 out/gen_agg/lev --sets heldout --label-a TM48 --label-b TM24
   python $P out/gen_b48_20 out/gen_x20/MirrorArc48k --subsets apple,fox --label-a TM48 \
     --any-hypotheses
@@ -695,10 +695,10 @@ agg c22l heldout $H TL=consensus:ensemble:$L+mirrored:$L &
 agg c22d heldout $H TD=consensus:ensemble:$DF+mirrored:$DF &
 wait
 {
-  python $P out/gen_agg/c22q out/gen_c22/QuacamFM --sets heldout --label-a CQ
-  python $P out/gen_agg/c22q out/gen_c22/QuacamFM --sets heldout --label-a TQ
-  python $P out/gen_agg/c22p out/gen_c22/PoseReg --sets heldout --label-a TP
-  python $P out/gen_agg/c22q out/gen_c22/PoseReg --sets heldout --label-a TQ
+  python $P out/gen_agg/c22q out/gen_c22/QuacamFM --sets heldout --label-a CQ --any-hypotheses
+  python $P out/gen_agg/c22q out/gen_c22/QuacamFM --sets heldout --label-a TQ --any-hypotheses
+  python $P out/gen_agg/c22p out/gen_c22/PoseReg --sets heldout --label-a TP --any-hypotheses
+  python $P out/gen_agg/c22q out/gen_c22/PoseReg --sets heldout --label-a TQ --any-hypotheses
   python $P out/gen_agg/c22q out/gen_agg/c22p --sets heldout --label-a TQ --label-b TP
   python $P out/gen_agg/c22q out/gen_agg/c22l --sets heldout --label-a TQ --label-b TL
   python $P out/gen_agg/c22q out/gen_agg/c22d --sets heldout --label-a TQ --label-b TD

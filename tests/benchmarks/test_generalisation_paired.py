@@ -1,4 +1,4 @@
-"""The subset-by-subset pairing of ``benchmarks/generalisation_paired.py``."""
+"""The item-by-item and subset-by-subset pairings of ``benchmarks/generalisation_paired.py``."""
 
 from __future__ import annotations
 
@@ -54,3 +54,43 @@ def test_any_hypotheses_still_refuses_other_differences(paired, tmp_path):
     b = _write_run(tmp_path / "b", [10.0], 1, frames=20)
     with pytest.raises(ValueError, match="frames"):
         paired.compare_subsets(a, b, ["apple"], any_hypotheses=True)
+
+
+def _write_items(root: Path, rot: list[float], hypotheses: int = 1, frames: int = 10) -> Path:
+    """``root/heldout/metrics.json`` with one sample per rotation error (translation 2x)."""
+    (root / "heldout").mkdir(parents=True)
+    (root / "heldout" / "metrics.json").write_text(json.dumps({
+        "methods": ["M"],
+        "config": {"dataset": "synthetic:x:unseen", "frames": [frames],
+                   "num_hypotheses": hypotheses, "steps": 30, "solver": "euler",
+                   "dataset_options": {}},
+        "samples": [{"index": i, "sequence": f"s{i}", "method": "M",
+                     "mean_rot_err_deg_first": r, "mean_trans_err_deg_first": 2 * r}
+                    for i, r in enumerate(rot)],
+    }))
+    return root
+
+
+def test_items_pair_by_index_and_sequence(paired, tmp_path):
+    a = _write_items(tmp_path / "a", [1.0, 2.0, 3.0, 4.0, 5.0, 6.0])
+    b = _write_items(tmp_path / "b", [2.0, 3.0, 4.0, 5.0, 6.0, 1.0])
+    row = paired.compare(a, b, ["heldout"]).splitlines()[-1]
+    assert row.startswith("| heldout | 6 | 3.5 / 3.5 | 5 |")
+
+
+def test_items_of_runs_evaluated_differently_are_refused(paired, tmp_path):
+    a = _write_items(tmp_path / "a", [1.0, 2.0], frames=10)
+    b = _write_items(tmp_path / "b", [2.0, 3.0], frames=20)
+    with pytest.raises(ValueError, match="frames"):
+        paired.compare(a, b, ["heldout"])
+    with pytest.raises(ValueError, match="frames"):
+        paired.compare(a, b, ["heldout"], any_hypotheses=True)
+
+
+def test_items_of_a_consensus_need_any_hypotheses(paired, tmp_path):
+    a = _write_items(tmp_path / "a", [1.0, 2.0, 3.0], hypotheses=6)
+    b = _write_items(tmp_path / "b", [2.0, 3.0, 4.0], hypotheses=1)
+    with pytest.raises(ValueError, match="num_hypotheses"):
+        paired.compare(a, b, ["heldout"])
+    row = paired.compare(a, b, ["heldout"], any_hypotheses=True).splitlines()[-1]
+    assert row.startswith("| heldout | 3 | 2.0 / 3.0 | 3 |")
