@@ -703,3 +703,32 @@ wait
   python $P out/gen_agg/c22q out/gen_agg/c22l --sets heldout --label-a TQ --label-b TL
   python $P out/gen_agg/c22q out/gen_agg/c22d --sets heldout --label-a TQ --label-b TD
 } > docs/generalisation/claims_v22/paired_aggregation.md
+# 20. two regularisers of the trunk on MirrorArc24k's command (docs/generalisation/dropout.md,
+#     checks fixed before the results): dropout 0.1 inside the transformer (Drop24k) and
+#     dropout 0.25 of the image-feature channels (FeatDrop24k), one thread each, side by side
+OMP_NUM_THREADS=1 quacamfm train $M24 --steps 24000 --set model.dropout=0.1 \
+  --out runs/v22_arc_mirror24k_drop &
+OMP_NUM_THREADS=1 quacamfm train $M24 --steps 24000 --set model.feature_dropout=0.25 \
+  --out runs/v22_arc_mirror24k_featdrop &
+wait
+evm Drop24k quacamfm:runs/v22_arc_mirror24k_drop &
+evm FeatDrop24k quacamfm:runs/v22_arc_mirror24k_featdrop &
+wait
+for x in "Drop24k v22_arc_mirror24k_drop" "FeatDrop24k v22_arc_mirror24k_featdrop"; do
+  set -- $x
+  OMP_NUM_THREADS=1 QUACAMFM_DATA=data/synth_arc PYTHONPATH=src \
+    python benchmarks/diagnostics/train_eval.py runs/$2 data/feature_cache_arc \
+    > out/gen_x/$1/train_eval.txt
+done
+{
+  for x in Drop24k FeatDrop24k; do
+    python $P out/gen_x/$x out/gen_x/MirrorArc24k --sets heldout,v22test
+    python $P out/gen_x20/$x out/gen_x20/MirrorArc24k --subsets apple,fox
+    python $P out/gen_x20/$x out/gen_x20/Old --subsets apple,fox
+  done
+  python $P out/gen_x/FeatDrop24k out/gen_x/Drop24k --sets heldout,v22test
+} > docs/generalisation/dropout/paired.md
+PYTHONPATH=src python benchmarks/generalisation.py report out/gen_x/{Drop24k,FeatDrop24k} \
+  --out docs/generalisation/dropout/synthetic
+PYTHONPATH=src python benchmarks/generalisation.py report out/gen_x20/{Drop24k,FeatDrop24k} \
+  --out docs/generalisation/dropout/draws20
