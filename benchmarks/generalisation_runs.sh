@@ -732,3 +732,11 @@ PYTHONPATH=src python benchmarks/generalisation.py report out/gen_x/{Drop24k,Fea
   --out docs/generalisation/dropout/synthetic
 PYTHONPATH=src python benchmarks/generalisation.py report out/gen_x20/{Drop24k,FeatDrop24k} \
   --out docs/generalisation/dropout/draws20
+mkdir -p docs/generalisation/dropout/train_eval
+for x in Drop24k FeatDrop24k; do
+  cp out/gen_x/$x/train_eval.txt docs/generalisation/dropout/train_eval/$x.txt
+done
+# TM24 and TM24Seed1 on the v2.2 test split (left out in section 18; budget48k.md, last section)
+r24=quacamfm:runs/v22_arc_mirror24k
+agg tm24v v22test $V TM24=consensus:ensemble:$r24+mirrored:$r24 \
+  TM24Seed1=consensus:ensemble:$s1+mirrored:$s1
