@@ -1,14 +1,17 @@
 """Tests of ``ModelConfig.feature_dropout``: off by default and then the very model without it
 (modules, state dict, outputs); on, it acts in training mode only, its draws come from the
-caller's seed, the focal channels are never dropped, and every catalog method trains with it."""
+caller's seed, the focal channels are never dropped, every catalog method trains with it, and a
+saved run loads for evaluation with no mask drawn."""
 
 from __future__ import annotations
 
 import pytest
 import torch
+from tiny_run import untrained_run
 from token_trunks import METHODS, net_inputs, random_targets, trunk_model
 
 from quacamfm.configs.model import ModelConfig
+from quacamfm.methods import load_checkpoint
 
 torch.set_num_threads(1)
 TRUNKS = ["frame", "patch", "context"]
@@ -87,3 +90,18 @@ def test_every_method_trains_with_it(method):
     loss.backward()
     grads = [p.grad for p in model.parameters() if p.requires_grad]
     assert any(g is not None and g.abs().sum() > 0 for g in grads)
+
+
+def test_a_saved_run_loads_with_the_option_and_samples_deterministically(tmp_path):
+    run = untrained_run(tmp_path / "run", feature_dropout=0.25)
+    model, cfg = load_checkpoint(run, build_backbone=False)
+    assert cfg.model.feature_dropout == 0.25
+    assert model.net.feat_drop is not None and not model.net.training
+    feats, pose, t = net_inputs(model.net, 1, 3)
+    with torch.no_grad():
+        torch.manual_seed(1)
+        a = model.net(feats, pose, t)
+        torch.manual_seed(2)
+        b = model.net(feats, pose, t)
+    for k in a:  # loaded for evaluation: no mask is drawn
+        torch.testing.assert_close(a[k], b[k], rtol=0, atol=0)
