@@ -740,3 +740,21 @@ done
 r24=quacamfm:runs/v22_arc_mirror24k
 agg tm24v v22test $V TM24=consensus:ensemble:$r24+mirrored:$r24 \
   TM24Seed1=consensus:ensemble:$s1+mirrored:$s1
+# a deeper trunk (Deep24k: 6 layers instead of 4), added after the results above, its check
+# fixed before its own (dropout.md, last section); alone with two threads
+OMP_NUM_THREADS=2 quacamfm train $M24 --steps 24000 --set model.num_layers=6 \
+  --out runs/v22_arc_mirror24k_deep
+evm Deep24k quacamfm:runs/v22_arc_mirror24k_deep
+OMP_NUM_THREADS=2 QUACAMFM_DATA=data/synth_arc PYTHONPATH=src \
+  python benchmarks/diagnostics/train_eval.py runs/v22_arc_mirror24k_deep data/feature_cache_arc \
+  > out/gen_x/Deep24k/train_eval.txt
+cp out/gen_x/Deep24k/train_eval.txt docs/generalisation/dropout/train_eval/Deep24k.txt
+{
+  python $P out/gen_x/Deep24k out/gen_x/MirrorArc24k --sets heldout,v22test
+  python $P out/gen_x20/Deep24k out/gen_x20/MirrorArc24k --subsets apple,fox
+  python $P out/gen_x20/Deep24k out/gen_x20/Old --subsets apple,fox
+} > docs/generalisation/dropout/paired_deep.md
+PYTHONPATH=src python benchmarks/generalisation.py report out/gen_x/Deep24k \
+  --out docs/generalisation/dropout/synthetic_deep
+PYTHONPATH=src python benchmarks/generalisation.py report out/gen_x20/Deep24k \
+  --out docs/generalisation/dropout/draws20_deep
