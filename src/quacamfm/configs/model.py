@@ -157,12 +157,9 @@ class ModelConfig:
                 f"ModelConfig.d_model ({self.d_model}) must be divisible by num_heads "
                 f"({self.num_heads})"
             )
-        if not 0.0 <= self.dropout < 1.0:
-            raise ValueError(f"ModelConfig.dropout must be in [0, 1), got {self.dropout}")
-        if not 0.0 <= self.feature_dropout < 1.0:
-            raise ValueError(
-                f"ModelConfig.feature_dropout must be in [0, 1), got {self.feature_dropout}"
-            )
+        for name in ("dropout", "feature_dropout"):
+            if not 0.0 <= getattr(self, name) < 1.0:
+                raise ValueError(f"ModelConfig.{name} must be in [0, 1), got {getattr(self, name)}")
         self._check_tokens()
         if not isinstance(self.focal_input, bool):
             raise ValueError(
