@@ -616,13 +616,15 @@ wait
 evm MirrorArc24kSeed1 quacamfm:runs/v22_arc_mirror24k_seed1 &
 evm MirrorArc48k quacamfm:runs/v22_arc_mirror48k &
 wait
-# memorisation (200 training sequences), into out/gen_x/LABEL/train_eval.txt as it was run
-for x in "MirrorArc24kSeed1 v22_arc_mirror24k_seed1" "MirrorArc48k v22_arc_mirror48k"; do
-  set -- $x
-  OMP_NUM_THREADS=1 QUACAMFM_DATA=data/synth_arc PYTHONPATH=src \
+# memo LABEL RUN: memorisation of runs/RUN (200 training sequences of version 2.2), into
+# out/gen_x/LABEL/train_eval.txt as it was run; threads from the caller's OMP_NUM_THREADS
+memo() {
+  QUACAMFM_DATA=data/synth_arc PYTHONPATH=src \
     python benchmarks/diagnostics/train_eval.py runs/$2 data/feature_cache_arc \
     > out/gen_x/$1/train_eval.txt
-done
+}
+OMP_NUM_THREADS=1 memo MirrorArc24kSeed1 v22_arc_mirror24k_seed1
+OMP_NUM_THREADS=1 memo MirrorArc48k v22_arc_mirror48k
 OMP_NUM_THREADS=1 sweeps MirrorArc48k runs/v22_arc_mirror48k mirror48k
 for x in steps solver10; do
   cp out/sweep_mirror48k_${x}_heldout/tables.md docs/generalisation/sweep_mirror48k_${x}_heldout.md
@@ -714,12 +716,8 @@ wait
 evm Drop24k quacamfm:runs/v22_arc_mirror24k_drop &
 evm FeatDrop24k quacamfm:runs/v22_arc_mirror24k_featdrop &
 wait
-for x in "Drop24k v22_arc_mirror24k_drop" "FeatDrop24k v22_arc_mirror24k_featdrop"; do
-  set -- $x
-  OMP_NUM_THREADS=1 QUACAMFM_DATA=data/synth_arc PYTHONPATH=src \
-    python benchmarks/diagnostics/train_eval.py runs/$2 data/feature_cache_arc \
-    > out/gen_x/$1/train_eval.txt
-done
+OMP_NUM_THREADS=1 memo Drop24k v22_arc_mirror24k_drop
+OMP_NUM_THREADS=1 memo FeatDrop24k v22_arc_mirror24k_featdrop
 {
   for x in Drop24k FeatDrop24k; do
     python $P out/gen_x/$x out/gen_x/MirrorArc24k --sets heldout,v22test
@@ -745,9 +743,7 @@ agg tm24v v22test $V TM24=consensus:ensemble:$r24+mirrored:$r24 \
 OMP_NUM_THREADS=2 quacamfm train $M24 --steps 24000 --set model.num_layers=6 \
   --out runs/v22_arc_mirror24k_deep
 evm Deep24k quacamfm:runs/v22_arc_mirror24k_deep
-OMP_NUM_THREADS=2 QUACAMFM_DATA=data/synth_arc PYTHONPATH=src \
-  python benchmarks/diagnostics/train_eval.py runs/v22_arc_mirror24k_deep data/feature_cache_arc \
-  > out/gen_x/Deep24k/train_eval.txt
+OMP_NUM_THREADS=2 memo Deep24k v22_arc_mirror24k_deep
 cp out/gen_x/Deep24k/train_eval.txt docs/generalisation/dropout/train_eval/Deep24k.txt
 {
   python $P out/gen_x/Deep24k out/gen_x/MirrorArc24k --sets heldout,v22test
