@@ -754,3 +754,80 @@ PYTHONPATH=src python benchmarks/generalisation.py report out/gen_x/Deep24k \
   --out docs/generalisation/dropout/synthetic_deep
 PYTHONPATH=src python benchmarks/generalisation.py report out/gen_x20/Deep24k \
   --out docs/generalisation/dropout/draws20_deep
+# 21. depth at a second seed and at the paper's 8 layers (docs/generalisation/depth.md, checks
+#     fixed before the results): Deep24kSeed1 and Deep8L24k, one thread each, side by side
+OMP_NUM_THREADS=1 quacamfm train $M24 --steps 24000 --set model.num_layers=6 --seed 1 \
+  --out runs/v22_arc_mirror24k_deep_seed1 &
+OMP_NUM_THREADS=1 quacamfm train $M24 --steps 24000 --set model.num_layers=8 \
+  --out runs/v22_arc_mirror24k_deep8 &
+wait
+# TM (consensus of 6, 3 on the mirror images) of LABEL's run RUN: held-out style into
+# out/gen_agg/LABEL, real photos over 20 subsets into out/gen_agg20/LABEL
+tmx() {
+  local label=$1 run=$2
+  agg $label heldout $H TM$label=consensus:ensemble:$run+mirrored:$run
+  g20 out/gen_agg20/$label TM$label=consensus:ensemble:$run+mirrored:$run
+}
+tmx Deep24k quacamfm:runs/v22_arc_mirror24k_deep
+(evm Deep24kSeed1 quacamfm:runs/v22_arc_mirror24k_deep_seed1
+ tmx Deep24kSeed1 quacamfm:runs/v22_arc_mirror24k_deep_seed1) &
+(evm Deep8L24k quacamfm:runs/v22_arc_mirror24k_deep8
+ tmx Deep8L24k quacamfm:runs/v22_arc_mirror24k_deep8) &
+wait
+OMP_NUM_THREADS=1 memo Deep24kSeed1 v22_arc_mirror24k_deep_seed1 &
+OMP_NUM_THREADS=1 memo Deep8L24k v22_arc_mirror24k_deep8 &
+wait
+mkdir -p docs/generalisation/depth/train_eval
+for x in Deep24kSeed1 Deep8L24k; do
+  cp out/gen_x/$x/train_eval.txt docs/generalisation/depth/train_eval/$x.txt
+done
+# item by item (held-out style, v2.2 test split) and subset by subset (real photos)
+{
+  python $P out/gen_x/Deep24kSeed1 out/gen_x/MirrorArc24kSeed1 --sets heldout,v22test
+  python $P out/gen_x/Deep8L24k out/gen_x/MirrorArc24k --sets heldout,v22test
+  python $P out/gen_x/Deep8L24k out/gen_x/Deep24k --sets heldout,v22test
+  python $P out/gen_x/Deep24kSeed1 out/gen_x/Deep24k --sets heldout,v22test
+  python $P out/gen_x/Deep8L24k out/gen_x/MirrorArc48k --sets heldout,v22test
+  python $P out/gen_x20/Deep24kSeed1 out/gen_x20/MirrorArc24kSeed1 --subsets apple,fox
+  python $P out/gen_x20/Deep8L24k out/gen_x20/MirrorArc24k --subsets apple,fox
+  for x in Deep24kSeed1 Deep8L24k; do
+    python $P out/gen_x20/$x out/gen_x20/Old --subsets apple,fox
+  done
+} > docs/generalisation/depth/paired.md
+{
+  python $P out/gen_agg/Deep24k out/gen_agg/lev --sets heldout --label-a TMDeep24k --label-b TM24
+  python $P out/gen_agg/Deep24kSeed1 out/gen_agg/b24s1 --sets heldout --label-a TMDeep24kSeed1 \
+    --label-b TM24Seed1
+  python $P out/gen_agg/Deep8L24k out/gen_agg/lev --sets heldout --label-a TMDeep8L24k --label-b TM24
+  for x in Deep24k Deep24kSeed1 Deep8L24k; do
+    python $P out/gen_agg/$x out/gen_x/$x --sets heldout --label-a TM$x --any-hypotheses
+    python $P out/gen_agg/$x out/gen_agg/b48 --sets heldout --label-a TM$x --label-b TM48
+    python $P out/gen_agg20/$x out/gen_x20/$x --subsets apple,fox --label-a TM$x --any-hypotheses
+  done
+  python $P out/gen_agg20/Deep24k out/gen_lev20 --subsets apple,fox --label-a TMDeep24k \
+    --label-b TM24
+  python $P out/gen_agg20/Deep24kSeed1 out/gen_b24s1_20 --subsets apple,fox \
+    --label-a TMDeep24kSeed1 --label-b TM24Seed1
+  python $P out/gen_agg20/Deep8L24k out/gen_lev20 --subsets apple,fox --label-a TMDeep8L24k \
+    --label-b TM24
+} > docs/generalisation/depth/paired_aggregation.md
+PYTHONPATH=src python benchmarks/generalisation.py report out/gen_x/{Deep24kSeed1,Deep8L24k} \
+  --out docs/generalisation/depth/synthetic
+PYTHONPATH=src python benchmarks/generalisation.py report out/gen_x20/{Deep24kSeed1,Deep8L24k} \
+  --out docs/generalisation/depth/draws20
+PYTHONPATH=src python benchmarks/generalisation.py report out/gen_agg/{Deep24k,Deep24kSeed1,Deep8L24k} \
+  --out docs/generalisation/depth/aggregation
+PYTHONPATH=src python benchmarks/generalisation.py report \
+  out/gen_agg20/{Deep24k,Deep24kSeed1,Deep8L24k} --out docs/generalisation/depth/aggregation_draws20
+# steps and solver of Deep8L24k on the held-out style (one after the other, one thread)
+OMP_NUM_THREADS=1 sweeps Deep8L24k runs/v22_arc_mirror24k_deep8 deep8
+for x in steps solver10; do
+  cp out/sweep_deep8_${x}_heldout/tables.md docs/generalisation/sweep_deep8_${x}_heldout.md
+  cp out/sweep_deep8_${x}_heldout/metrics.json docs/generalisation/sweep_deep8_${x}_heldout.json
+done
+# TM on the v2.2 test split (added after the results above; descriptive)
+for x in Deep24k:v22_arc_mirror24k_deep Deep24kSeed1:v22_arc_mirror24k_deep_seed1 \
+  Deep8L24k:v22_arc_mirror24k_deep8; do
+  r=quacamfm:runs/${x#*:}
+  agg ${x%%:*} v22test $V TM${x%%:*}=consensus:ensemble:$r+mirrored:$r
+done
