@@ -788,6 +788,8 @@ done
   python $P out/gen_x/Deep8L24k out/gen_x/Deep24k --sets heldout,v22test
   python $P out/gen_x/Deep24kSeed1 out/gen_x/Deep24k --sets heldout,v22test
   python $P out/gen_x/Deep8L24k out/gen_x/MirrorArc48k --sets heldout,v22test
+  python $P out/gen_x/Deep24kSeed1 out/gen_x/MirrorArc48k --sets heldout,v22test
+  python $P out/gen_x/Deep24k out/gen_x/MirrorArc48k --sets heldout,v22test
   python $P out/gen_x20/Deep24kSeed1 out/gen_x20/MirrorArc24kSeed1 --subsets apple,fox
   python $P out/gen_x20/Deep8L24k out/gen_x20/MirrorArc24k --subsets apple,fox
   for x in Deep24kSeed1 Deep8L24k; do
