@@ -834,7 +834,8 @@ for x in Deep24k:v22_arc_mirror24k_deep Deep24kSeed1:v22_arc_mirror24k_deep_seed
   agg ${x%%:*} v22test $V TM${x%%:*}=consensus:ensemble:$r+mirrored:$r
 done
 # TM with 12 hypotheses (TM12, 6 of them on the mirror images; depth.md, rule fixed before its
-# results): held-out style for the three deeper runs, real photos for Deep24k
+# results): held-out style for the three deeper runs, real photos for Deep24k (and, added after
+# its result, for the other two)
 for x in Deep24k:v22_arc_mirror24k_deep Deep8L24k:v22_arc_mirror24k_deep8 \
   Deep24kSeed1:v22_arc_mirror24k_deep_seed1; do
   r=quacamfm:runs/${x#*:}
@@ -842,19 +843,24 @@ for x in Deep24k:v22_arc_mirror24k_deep Deep8L24k:v22_arc_mirror24k_deep8 \
     --data $H --frames 10 --max-sequences 100 --protocol posediffusion --no-plots \
     --hypotheses 12 --out out/gen_agg12/${x%%:*}/heldout
 done
-r=quacamfm:runs/v22_arc_mirror24k_deep
-OMP_NUM_THREADS=1 PYTHONPATH=src python benchmarks/generalisation.py \
-  --out out/gen_agg12_20/Deep24k "--method=TM12Deep24k=consensus:ensemble:$r+mirrored:$r" \
-  --sets apple,fox --draws 20 --extra --hypotheses 12
+for x in Deep24k:v22_arc_mirror24k_deep Deep8L24k:v22_arc_mirror24k_deep8 \
+  Deep24kSeed1:v22_arc_mirror24k_deep_seed1; do
+  r=quacamfm:runs/${x#*:}
+  OMP_NUM_THREADS=1 PYTHONPATH=src python benchmarks/generalisation.py \
+    --out out/gen_agg12_20/${x%%:*} "--method=TM12${x%%:*}=consensus:ensemble:$r+mirrored:$r" \
+    --sets apple,fox --draws 20 --extra --hypotheses 12
+done
 {
   for x in Deep24k Deep8L24k Deep24kSeed1; do
     python $P out/gen_agg12/$x out/gen_agg/$x --sets heldout --label-a TM12$x --label-b TM$x \
       --any-hypotheses
   done
-  python $P out/gen_agg12_20/Deep24k out/gen_agg20/Deep24k --subsets apple,fox \
-    --label-a TM12Deep24k --label-b TMDeep24k --any-hypotheses
+  for x in Deep24k Deep8L24k Deep24kSeed1; do
+    python $P out/gen_agg12_20/$x out/gen_agg20/$x --subsets apple,fox --label-a TM12$x \
+      --label-b TM$x --any-hypotheses
+  done
 } > docs/generalisation/depth/paired_tm12.md
 PYTHONPATH=src python benchmarks/generalisation.py report out/gen_agg12/{Deep24k,Deep8L24k,Deep24kSeed1} \
   --out docs/generalisation/depth/tm12
-PYTHONPATH=src python benchmarks/generalisation.py report out/gen_agg12_20/Deep24k \
-  --out docs/generalisation/depth/tm12_draws20
+PYTHONPATH=src python benchmarks/generalisation.py report \
+  out/gen_agg12_20/{Deep24k,Deep8L24k,Deep24kSeed1} --out docs/generalisation/depth/tm12_draws20
