@@ -781,6 +781,12 @@ mkdir -p docs/generalisation/depth/train_eval
 for x in Deep24kSeed1 Deep8L24k; do
   cp out/gen_x/$x/train_eval.txt docs/generalisation/depth/train_eval/$x.txt
 done
+# TM on the v2.2 test split (added after the held-out results; descriptive)
+for x in Deep24k:v22_arc_mirror24k_deep Deep24kSeed1:v22_arc_mirror24k_deep_seed1 \
+  Deep8L24k:v22_arc_mirror24k_deep8; do
+  r=quacamfm:runs/${x#*:}
+  agg ${x%%:*} v22test $V TM${x%%:*}=consensus:ensemble:$r+mirrored:$r
+done
 # item by item (held-out style, v2.2 test split) and subset by subset (real photos)
 {
   python $P out/gen_x/Deep24kSeed1 out/gen_x/MirrorArc24kSeed1 --sets heldout,v22test
@@ -821,17 +827,12 @@ PYTHONPATH=src python benchmarks/generalisation.py report out/gen_agg/{Deep24k,D
   --out docs/generalisation/depth/aggregation
 PYTHONPATH=src python benchmarks/generalisation.py report \
   out/gen_agg20/{Deep24k,Deep24kSeed1,Deep8L24k} --out docs/generalisation/depth/aggregation_draws20
-# steps and solver of Deep8L24k on the held-out style (one after the other, one thread)
+# steps and solver of Deep8L24k on the held-out style (as run, the two evals ran one after the
+# other, one thread, while nothing else ran)
 OMP_NUM_THREADS=1 sweeps Deep8L24k runs/v22_arc_mirror24k_deep8 deep8
 for x in steps solver10; do
   cp out/sweep_deep8_${x}_heldout/tables.md docs/generalisation/sweep_deep8_${x}_heldout.md
   cp out/sweep_deep8_${x}_heldout/metrics.json docs/generalisation/sweep_deep8_${x}_heldout.json
-done
-# TM on the v2.2 test split (added after the results above; descriptive)
-for x in Deep24k:v22_arc_mirror24k_deep Deep24kSeed1:v22_arc_mirror24k_deep_seed1 \
-  Deep8L24k:v22_arc_mirror24k_deep8; do
-  r=quacamfm:runs/${x#*:}
-  agg ${x%%:*} v22test $V TM${x%%:*}=consensus:ensemble:$r+mirrored:$r
 done
 # TM with 12 hypotheses (TM12, 6 of them on the mirror images; depth.md, rule fixed before its
 # results): held-out style for the three deeper runs, real photos for Deep24k (and, added after
