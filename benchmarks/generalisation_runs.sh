@@ -828,7 +828,7 @@ PYTHONPATH=src python benchmarks/generalisation.py report out/gen_agg/{Deep24k,D
 PYTHONPATH=src python benchmarks/generalisation.py report \
   out/gen_agg20/{Deep24k,Deep24kSeed1,Deep8L24k} --out docs/generalisation/depth/aggregation_draws20
 # steps and solver of Deep8L24k on the held-out style (as run, the two evals ran one after the
-# other, one thread, while nothing else ran)
+# other on one thread, beside the evaluation of Deep8L24k)
 OMP_NUM_THREADS=1 sweeps Deep8L24k runs/v22_arc_mirror24k_deep8 deep8
 for x in steps solver10; do
   cp out/sweep_deep8_${x}_heldout/tables.md docs/generalisation/sweep_deep8_${x}_heldout.md
