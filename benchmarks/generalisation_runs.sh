@@ -486,12 +486,14 @@ E3="ensemble:$a0+$a1+$a2"; M3="ensemble:$m0+$m1+$m2"
 M3T="consensus:ensemble:$m0+mirrored:$m0+$m1+mirrored:$m1+$m2+mirrored:$m2"
 TA="consensus:ensemble:$a0+mirrored:$a0"; TM="consensus:ensemble:$m0+mirrored:$m0"
 OT="consensus:ensemble:$old+mirrored:$old"
-agg() {  # agg GROUP SET DATA [METHOD ...]: one eval of the methods, 6 hypotheses
+# agg GROUP SET DATA [METHOD ...]: one eval of the methods into ${AGG:-out/gen_agg}/GROUP/SET,
+# ${HYP:-6} hypotheses
+agg() {
   local group=$1 set=$2 data=$3 max=100; shift 3
   [ $set = v22test ] && max=25
   OMP_NUM_THREADS=1 quacamfm eval "${@/#/--method=}" --data $data --frames 10 \
-    --max-sequences $max --protocol posediffusion --no-plots --hypotheses 6 \
-    --out out/gen_agg/$group/$set
+    --max-sequences $max --protocol posediffusion --no-plots --hypotheses ${HYP:-6} \
+    --out ${AGG:-out/gen_agg}/$group/$set
 }
 H=synthetic:data/synth_proc:unseen; V=synthetic:data/synth_arc:seen
 agg ens heldout $H C3=consensus:$a0 E3=consensus:$E3 M3=consensus:$M3 E6=consensus:$E3+${M3#*:}
@@ -506,9 +508,9 @@ agg tta v22test $V TA=$TA TM=$TM M3T=$M3T
 OMP_NUM_THREADS=1 quacamfm eval --method Old=$old --data $H --frames 10 --max-sequences 100 \
   --protocol posediffusion --no-plots --out out/gen_agg/old1/heldout
 # the real photos, 20 subsets each (one run per group: a finished subset is not run again)
-g20() { local out=$1; shift
+g20() { local out=$1; shift  # g20 OUT [METHOD ...], ${HYP:-6} hypotheses
   OMP_NUM_THREADS=1 PYTHONPATH=src python benchmarks/generalisation.py --out $out \
-    "${@/#/--method=}" --sets apple,fox --draws 20 --extra --hypotheses 6
+    "${@/#/--method=}" --sets apple,fox --draws 20 --extra --hypotheses ${HYP:-6}
 }
 g20 out/gen_ens20 C3=consensus:$a0 CM=consensus:$m0 E3=consensus:$E3 M3=consensus:$M3 \
   E6=consensus:$E3+${M3#*:}
@@ -761,13 +763,17 @@ OMP_NUM_THREADS=1 quacamfm train $M24 --steps 24000 --set model.num_layers=6 --s
 OMP_NUM_THREADS=1 quacamfm train $M24 --steps 24000 --set model.num_layers=8 \
   --out runs/v22_arc_mirror24k_deep8 &
 wait
-# TM (consensus of 6, 3 on the mirror images) of LABEL's run RUN: held-out style into
-# out/gen_agg/LABEL, real photos over 20 subsets into out/gen_agg20/LABEL
+# tmx LABEL RUN [NAME]: TM (the consensus of ${HYP:-6} hypotheses, half of them on the mirror
+# images) of RUN, named NAME (TMLABEL), on the held-out style into ${AGG:-out/gen_agg}/LABEL and
+# on the real photos over 20 subsets into ${AGG20:-out/gen_agg20}/LABEL
 tmx() {
-  local label=$1 run=$2
-  agg $label heldout $H TM$label=consensus:ensemble:$run+mirrored:$run
-  g20 out/gen_agg20/$label TM$label=consensus:ensemble:$run+mirrored:$run
+  local label=$1 run=$2 name=${3:-TM$1}
+  agg $label heldout $H $name=consensus:ensemble:$run+mirrored:$run
+  g20 ${AGG20:-out/gen_agg20}/$label $name=consensus:ensemble:$run+mirrored:$run
 }
+# the three deeper runs, LABEL:RUN
+DEEP="Deep24k:v22_arc_mirror24k_deep Deep24kSeed1:v22_arc_mirror24k_deep_seed1
+  Deep8L24k:v22_arc_mirror24k_deep8"
 tmx Deep24k quacamfm:runs/v22_arc_mirror24k_deep
 (evm Deep24kSeed1 quacamfm:runs/v22_arc_mirror24k_deep_seed1
  tmx Deep24kSeed1 quacamfm:runs/v22_arc_mirror24k_deep_seed1) &
@@ -782,8 +788,7 @@ for x in Deep24kSeed1 Deep8L24k; do
   cp out/gen_x/$x/train_eval.txt docs/generalisation/depth/train_eval/$x.txt
 done
 # TM on the v2.2 test split (added after the held-out results; descriptive)
-for x in Deep24k:v22_arc_mirror24k_deep Deep24kSeed1:v22_arc_mirror24k_deep_seed1 \
-  Deep8L24k:v22_arc_mirror24k_deep8; do
+for x in $DEEP; do
   r=quacamfm:runs/${x#*:}
   agg ${x%%:*} v22test $V TM${x%%:*}=consensus:ensemble:$r+mirrored:$r
 done
@@ -835,21 +840,11 @@ for x in steps solver10; do
   cp out/sweep_deep8_${x}_heldout/metrics.json docs/generalisation/sweep_deep8_${x}_heldout.json
 done
 # TM with 12 hypotheses (TM12, 6 of them on the mirror images; depth.md, rule fixed before its
-# results): held-out style for the three deeper runs, real photos for Deep24k (and, added after
-# its result, for the other two)
-for x in Deep24k:v22_arc_mirror24k_deep Deep8L24k:v22_arc_mirror24k_deep8 \
-  Deep24kSeed1:v22_arc_mirror24k_deep_seed1; do
-  r=quacamfm:runs/${x#*:}
-  OMP_NUM_THREADS=1 quacamfm eval --method="TM12${x%%:*}=consensus:ensemble:$r+mirrored:$r" \
-    --data $H --frames 10 --max-sequences 100 --protocol posediffusion --no-plots \
-    --hypotheses 12 --out out/gen_agg12/${x%%:*}/heldout
-done
-for x in Deep24k:v22_arc_mirror24k_deep Deep8L24k:v22_arc_mirror24k_deep8 \
-  Deep24kSeed1:v22_arc_mirror24k_deep_seed1; do
-  r=quacamfm:runs/${x#*:}
-  OMP_NUM_THREADS=1 PYTHONPATH=src python benchmarks/generalisation.py \
-    --out out/gen_agg12_20/${x%%:*} "--method=TM12${x%%:*}=consensus:ensemble:$r+mirrored:$r" \
-    --sets apple,fox --draws 20 --extra --hypotheses 12
+# results): held-out style for the three deeper runs, real photos for Deep24k. The same
+# commands ran in another order: the three held-out evals first, then Deep24k's real photos,
+# then those of the other two, added after Deep24k's result
+for x in $DEEP; do
+  HYP=12 AGG=out/gen_agg12 AGG20=out/gen_agg12_20 tmx ${x%%:*} quacamfm:runs/${x#*:} TM12${x%%:*}
 done
 {
   for x in Deep24k Deep8L24k Deep24kSeed1; do
