@@ -223,6 +223,8 @@ def test_bad_input_clear_errors_nothing_written(ckpt, tmp_path):
         default_checkpoint(tmp_path / "no_assets")
     with pytest.raises(ValueError, match="hypotheses"):
         predict_folder(good, out, checkpoint=ckpt, hypotheses=0, progress=False)
+    with pytest.raises(ValueError, match="--prior-scale: prior scale must be in"):
+        predict_folder(good, out, checkpoint=ckpt, prior_scale=-1, progress=False)
     assert not out.exists()
     # a foreign non-empty folder is not replaced
     foreign = tmp_path / "foreign"
@@ -260,6 +262,22 @@ def test_cli_predict(folder, ckpt, tmp_path, capsys):
                "--steps", "2", "--no-progress"])
     text = capsys.readouterr().out
     assert rc == 0
+    assert json.loads((out / "prediction.json").read_text())["prior_scale"] == 1.0
+    # --prior-scale 0 with K = 2: both hypotheses start at the identity, so they coincide
+    # and the per-camera spread is ~0 (it is large for this untrained model at scale 1)
+    spread = {}
+    for scale in ("0", "1"):
+        o = tmp_path / f"scale{scale}"
+        assert main(["predict", str(folder), "--out", str(o), "--checkpoint", str(ckpt),
+                     "--method", "quacamfm", "--steps", "2", "--hypotheses", "2",
+                     "--prior-scale", scale, "--no-progress"]) == 0
+        assert json.loads((o / "prediction.json").read_text())["prior_scale"] == float(scale)
+        cams = json.loads((o / "cameras.json").read_text())["cameras"]
+        spread[scale] = max(c["uncertainty_deg"] for c in cams)
+    capsys.readouterr()
+    assert spread["0"] < 0.5 < 5 < spread["1"]
+    assert "prior draws scaled by 0" in (tmp_path / "scale0" / "viewer.html").read_text()
+    assert "prior draws scaled" not in (tmp_path / "scale1" / "viewer.html").read_text()
     assert "PoseDiffusion/VGGT protocol" in text and "viewer.html" in text
     rc = main(["predict", str(tmp_path / "nothing"), "--out", str(tmp_path / "o2"),
                "--checkpoint", str(ckpt)])

@@ -5,15 +5,17 @@ from __future__ import annotations
 import csv
 import json
 import math
+import shutil
 
 import numpy as np
 import pytest
 import torch
 from PIL import Image
 from scipy.spatial.transform import Rotation
+from tiny_run import untrained_run
 
 from quacamfm.cli.main import main
-from quacamfm.data.datasets import parse_dataset_spec
+from quacamfm.data.datasets import build_dataset, parse_dataset_spec
 from quacamfm.data.synthetic.generate import generate_dataset
 from quacamfm.evaluation import metrics
 from quacamfm.evaluation.report import load_results, merge_results
@@ -23,6 +25,7 @@ from quacamfm.evaluation.runner import (
     select_best_hypothesis,
 )
 from quacamfm.evaluation.sweeps import expand_sweep, parse_sweep, run_sweep
+from quacamfm.inference.model_predictor import ModelPredictor
 from quacamfm.inference.predictor import Prediction, Predictor
 from quacamfm.methods import CATALOG, MethodSpec, build_predictor, parse_method_spec
 from quacamfm.methods.reference import OraclePredictor
@@ -239,6 +242,79 @@ def test_quacamfm_checkpoint_steps_sweep_and_cli(synth, tiny_run, tmp_path, caps
     merged = load_results(c)
     assert {r["method"] for r in merged["results"]} == {"quacamfm:tiny", "oracle"}
     assert load_results(a)["config"]["solver"] == "heun"
+
+
+def test_prior_scale_sweep_coinciding_hypotheses_and_cli(synth, tiny_run, tmp_path):
+    """``prior_scale`` rows per flow model (the oracle once), recorded in the configs; at 0 the
+    K hypotheses coincide and do not depend on the seed; a non-flow model ignores the run
+    option but refuses it when asked directly."""
+    root, _ = synth
+    spec = f"synthetic:{root}:unseen"
+    res = run_sweep([f"quacamfm:{tiny_run}", "oracle"], "prior_scale=0,1", spec, num_frames=3,
+                    num_hypotheses=2, protocols=("posediffusion",))
+    methods = list(res["methods"])
+    assert methods == ["quacamfm:tiny [prior_scale=0.0]", "quacamfm:tiny [prior_scale=1.0]",
+                       "oracle"]
+    assert [res["methods"][m]["prior_scale"] for m in methods[:2]] == [0.0, 1.0]
+    assert "prior_scale" not in res["methods"]["oracle"]
+
+    item = build_dataset(spec, "test", 3, image_size=build_predictor(
+        f"quacamfm:{tiny_run}").image_size)[0]
+    zero = build_predictor(f"quacamfm:{tiny_run}", prior_scale=0.0)
+    one = build_predictor(f"quacamfm:{tiny_run}")
+    a = zero.predict(item, 3, torch.Generator().manual_seed(0))
+    b = zero.predict(item, 3, torch.Generator().manual_seed(5))
+    c = one.predict(item, 3, torch.Generator().manual_seed(0))
+    assert torch.equal(a.R_cam_from_world[0], a.R_cam_from_world[2])  # K coincide at 0
+    assert torch.allclose(a.R_cam_from_world, b.R_cam_from_world, atol=1e-6)  # no seed effect
+    assert not torch.allclose(c.R_cam_from_world[0], c.R_cam_from_world[1], atol=1e-4)
+
+    diff = untrained_run(tmp_path / "diffusion", method="diffusion")
+    p = build_predictor(f"diffusion:{diff}", prior_scale=0.5)  # a run option it ignores
+    assert "prior_scale" not in p.config and not p.has_prior_scale
+    with pytest.raises(ValueError, match="prior scale 0.5 applies to the flow models"):
+        ModelPredictor(p.model, prior_scale=0.5, name="D")
+    with pytest.raises(ValueError, match="prior scale must be in"):
+        run_eval(f"quacamfm:{tiny_run}", spec, num_frames=3, prior_scale=2.0)
+    with pytest.raises(ValueError, match="prior_scale values must be numbers in"):
+        parse_sweep("prior_scale=0,x")
+
+    out = tmp_path / "cli"
+    assert main(["eval", "--method", f"quacamfm:{tiny_run}", "--data", spec, "--frames", "3",
+                 "--prior-scale", "0.25", "--out", str(out), "--no-plots"]) == 0
+    got = load_results(out)
+    assert got["config"]["prior_scale"] == 0.25
+    assert got["methods"]["quacamfm:tiny"]["prior_scale"] == 0.25
+
+
+def test_validation_split(synth, tmp_path):
+    """``split="val"`` evaluates the validation sequences only (here one training sequence of
+    a copy moved to val in its set lists); an empty val split is named in the error."""
+    root, _ = synth
+    with pytest.raises(ValueError, match=r"no val items .*\(the val split is empty\)"):
+        run_eval("oracle", f"synthetic:{root}:seen", num_frames=3, split="val")
+    with pytest.raises(ValueError, match="split must be 'test' or 'val'"):
+        run_eval("oracle", f"synthetic:{root}:seen", num_frames=3, split="train")
+    copy = tmp_path / "data"
+    shutil.copytree(root, copy)
+    moved = None
+    for f in sorted((copy / "synth_mug" / "set_lists").glob("*.json")):
+        lists = json.loads(f.read_text())
+        moved = lists["train"][0][0]
+        lists["val"] = [e for e in lists["train"] if e[0] == moved]
+        lists["train"] = [e for e in lists["train"] if e[0] != moved]
+        f.write_text(json.dumps(lists))
+    res = run_eval("oracle", f"synthetic:{copy}:seen", num_frames=3, split="val",
+                   protocols=("posediffusion",))
+    assert res["config"]["split"] == "val"
+    assert {s["sequence"] for s in res["samples"]} == {moved}
+    test = run_eval("oracle", f"synthetic:{copy}:seen", num_frames=3,
+                    protocols=("posediffusion",))
+    assert moved not in {s["sequence"] for s in test["samples"]}
+    out = tmp_path / "cli"
+    assert main(["eval", "--method", "oracle", "--data", f"synthetic:{copy}:seen", "--frames",
+                 "3", "--split", "val", "--out", str(out), "--no-plots"]) == 0
+    assert load_results(out)["config"]["split"] == "val"
 
 
 def test_frames_sweep_and_parsing(synth):

@@ -164,6 +164,25 @@ def test_prior_reproducible_and_distribution():
         PosePrior().sample((3,), None)
 
 
+def test_prior_scale_scales_the_same_draws():
+    """``scale`` multiplies theta0 and tau0 of the same generator state; 0 is the identity and
+    the origin; values outside [0, 1] are refused by name."""
+    g = torch.Generator().manual_seed(3)
+    theta = torch.randn((500, 3), generator=g, dtype=torch.float64)  # the prior's two draws
+    tau = torch.randn((500, 3), generator=g, dtype=torch.float64)
+    for scale in (1.0, 0.5, 0.25):
+        q, t = PosePrior().sample((500,), torch.Generator().manual_seed(3), dtype=torch.float64,
+                                  scale=scale)
+        assert torch.allclose(q, quat_exp(scale * theta), atol=1e-12)
+        assert torch.allclose(t, scale * tau, atol=1e-12)
+    q0, tau0 = PosePrior().sample((4, 3), torch.Generator().manual_seed(3), scale=0)
+    assert torch.equal(q0, torch.tensor([0.0, 0, 0, 1]).expand(4, 3, 4))
+    assert torch.equal(tau0, torch.zeros(4, 3, 3))
+    for bad in (-0.1, 1.5, float("nan"), "a"):
+        with pytest.raises(ValueError, match="prior scale"):
+            PosePrior().sample((3,), torch.Generator().manual_seed(0), scale=bad)
+
+
 def test_solver_bad_inputs():
     q0 = torch.tensor([[0.0, 0, 0, 1]])
     with pytest.raises(ValueError, match="steps"):

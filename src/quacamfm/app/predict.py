@@ -36,6 +36,7 @@ from tqdm.auto import tqdm
 
 from quacamfm.data.photos import PhotoFolder
 from quacamfm.evaluation.score import format_table, score_named
+from quacamfm.flow import check_prior_scale
 from quacamfm.flow.solvers import DEFAULT_SOLVER, SOLVERS
 from quacamfm.geometry.cameras import Cameras, crop_to_original_intrinsics
 from quacamfm.geometry.canonical import to_reference_frame
@@ -259,6 +260,7 @@ def predict_folder(
     thumb_px: int = 96,
     write_figures: bool = True,
     prefer_sfm: bool = False,
+    prior_scale: float = 1.0,
 ) -> PredictResult:
     """Predict the cameras of the photos in ``photos`` and write the exports under ``out``.
 
@@ -276,6 +278,8 @@ def predict_folder(
         hypotheses: K samples per method (K > 1: per-camera uncertainty, and the exported
             cameras chosen by ``aggregate``: ``"consensus"`` or ``"medoid"``).
         steps, solver, seed, device: flow integration and randomness.
+        prior_scale: scale of the flow models' prior draws in [0, 1] (1, the paper's sampling,
+            by default; :meth:`quacamfm.flow.PosePrior.sample`); the other methods ignore it.
         progress: tqdm bar on stderr.
     Raises:
         FileNotFoundError / ValueError naming the folder, photo, checkpoint or value at fault;
@@ -284,6 +288,10 @@ def predict_folder(
     t_start = time.perf_counter()
     photos, out = Path(photos), Path(out)
     _check_options(hypotheses, steps, solver, aggregate, device)
+    try:
+        prior_scale = check_prior_scale(prior_scale)
+    except ValueError as e:
+        raise ValueError(f"--prior-scale: {e}") from None
     k = int(hypotheses)
     probe = PhotoFolder(photos, image_size=1, max_side=max_side, focal_guess=focal_guess)
     ck = Path(checkpoint) if checkpoint is not None else default_checkpoint()
@@ -303,7 +311,7 @@ def predict_folder(
     for s in specs:
         bar.set_postfix_str(f"load {parse_method_spec(s)[0]}")
         preds.append(build_predictor(s, default_checkpoint=default_ck, device=device,
-                                     steps=int(steps), solver=solver))
+                                     steps=int(steps), solver=solver, prior_scale=prior_scale))
         bar.update(1)
 
     bar.set_postfix_str("photos")
@@ -324,7 +332,7 @@ def predict_folder(
     view = _viewer_runs(runs)
     bar.set_postfix_str("export")
     label = _folder_label(items.folder.folder)
-    notes = _notes(runs, named, photos_, label, k, steps, solver, score)
+    notes = _notes(runs, named, photos_, label, k, steps, solver, score, prior_scale)
     facts = _prediction_facts(main, named.names, k, items.first, focal_guess)
     paths = [p for p, ok in zip(photos_.paths, main.posed.tolist()) if ok]
     with staged_output(out, owned or ()) as tmp:
@@ -344,6 +352,7 @@ def predict_folder(
             "names": named.names,
             "not_posed": [nm for nm, ok in zip(photos_.names, main.posed.tolist()) if not ok],
             "hypotheses": k, "aggregate": aggregate, "steps": int(steps), "solver": solver,
+            "prior_scale": prior_scale,
             "seed": int(seed), "device": str(device),
             "focal_guessed": bool(items.first["focal_guessed"]),
             "methods": [{"label": r.label, "spec": r.spec, "checkpoint": r.checkpoint,
@@ -438,11 +447,12 @@ def _viewer_runs(runs: list[MethodRun]) -> list[exports.ViewerRun]:
 
 
 def _notes(runs: list[MethodRun], named: NamedCameras, photos: _Photos, label: str, k: int,
-           steps: int, solver: str, score: dict | None) -> list[str]:
+           steps: int, solver: str, score: dict | None, prior_scale: float = 1.0) -> list[str]:
     """The viewer's notes: what was posed, how, and the scores when there is ground truth."""
+    scaled = "" if prior_scale == 1.0 else f" (prior draws scaled by {prior_scale:g})"
     notes = [f"{len(named)} of {len(photos.names)} photos of {label} posed by {runs[0].label}.",
-             f"K = {k} hypotheses, {steps} {solver} steps; t = 0 is the prior, t = 1 the "
-             f"prediction (camera 0 = {named.names[0]} = reference)."]
+             f"K = {k} hypotheses, {steps} {solver} steps; t = 0 is the prior{scaled}, t = 1 "
+             f"the prediction (camera 0 = {named.names[0]} = reference)."]
     if score is not None:
         if len(photos.gt) == len(named):
             notes.append("Dashed: ground truth after a similarity alignment to the prediction.")

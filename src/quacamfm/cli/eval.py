@@ -69,10 +69,17 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--steps", type=int, default=30, help="integration steps (default 30)")
     p.add_argument("--solver", default=DEFAULT_SOLVER, choices=SOLVERS,
                    help="ODE solver (default euler)")
+    p.add_argument("--prior-scale", type=float, default=1.0, metavar="S",
+                   help="scale of the flow models' prior draws, in [0, 1] (default 1, the "
+                   "paper's sampling; 0 starts every camera at the identity, deterministic); "
+                   "the other methods ignore it")
+    p.add_argument("--split", default="test", choices=["test", "val"],
+                   help="the split of a synthetic / CO3D-format dataset to evaluate (default "
+                   "test; val to choose settings without touching the test split)")
     p.add_argument("--protocol", action="append", choices=["posediffusion", "relpose"],
                    help="protocol(s) to report (default both)")
     p.add_argument("--sweep", metavar="KEY=V1,V2", help="ablation: steps=20,30,50,80 | "
-                   "solver=euler,heun,midpoint | backbone=RUN_A,RUN_B")
+                   "solver=euler,heun,midpoint | prior_scale=0,0.5,1 | backbone=RUN_A,RUN_B")
     p.add_argument("--max-sequences", type=int, default=None, metavar="M",
                    help="at most M test items per category (quick runs)")
     p.add_argument("--min-frames", type=int, default=None,
@@ -139,7 +146,8 @@ def run(args: argparse.Namespace) -> int:
                              f"--data {args.data}")
         opts |= {"focal_guess": args.focal_guess, "gt_intrinsics": False}
     kwargs = dict(num_frames=args.frames, num_hypotheses=args.hypotheses, seed=args.seed,
-                  steps=args.steps, solver=args.solver,
+                  steps=args.steps, solver=args.solver, prior_scale=args.prior_scale,
+                  split=args.split,
                   protocols=tuple(args.protocol or ("posediffusion", "relpose")),
                   out_dir=None, device=args.device, max_sequences=args.max_sequences,
                   dataset_options=opts)

@@ -28,6 +28,9 @@ def add_common_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--steps", type=int, default=30, help="flow integration steps (default 30)")
     p.add_argument("--solver", choices=SOLVERS, default=DEFAULT_SOLVER,
                    help="ODE solver (default euler, the paper's)")
+    p.add_argument("--prior-scale", type=float, default=1.0, metavar="S",
+                   help="scale of the flow's prior draws, in [0, 1] (default 1, the paper's "
+                   "sampling; 0: every hypothesis starts at the identity, deterministic)")
     p.add_argument("--seed", type=int, default=0, help="seed of the prior draw (default 0)")
     p.add_argument("--device", default="cpu", help="cpu or cuda[:i] (default cpu)")
     p.add_argument("--method", action="append", default=None, metavar="[LABEL=]NAME[:ARG]",
@@ -79,6 +82,7 @@ def run(args: argparse.Namespace) -> int:
     res = predict_folder(
         args.photos, args.out, checkpoint=args.checkpoint, methods=args.method, prefer_sfm=True,
         hypotheses=args.hypotheses, steps=args.steps, solver=args.solver, seed=args.seed,
+        prior_scale=args.prior_scale,
         device=args.device, progress=not args.no_progress, overwrite=args.overwrite,
         aggregate=args.aggregate,
     )

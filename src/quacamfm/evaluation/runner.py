@@ -30,6 +30,7 @@ import numpy as np
 import torch
 
 from quacamfm.data.datasets import DatasetSpec, build_dataset, items_per_category
+from quacamfm.flow import check_prior_scale
 from quacamfm.flow.solvers import DEFAULT_SOLVER
 from quacamfm.inference.predictor import Prediction, Predictor
 from quacamfm.methods import build_predictor
@@ -162,9 +163,9 @@ DatasetArg = str | DatasetSpec | Callable[[int], Any] | Any
 
 
 def _dataset_for(dataset_spec: DatasetArg, n: int, image_size: int | None, load_images: bool,
-                 seed: int, options: dict[str, Any]) -> Any:
+                 seed: int, options: dict[str, Any], split: str = "test") -> Any:
     if isinstance(dataset_spec, str | DatasetSpec):
-        return build_dataset(dataset_spec, "test", n, image_size=image_size or 224,
+        return build_dataset(dataset_spec, split, n, image_size=image_size or 224,
                              load_images=load_images, seed=seed, **options)
     if callable(dataset_spec) and not hasattr(dataset_spec, "__getitem__"):
         return dataset_spec(n)
@@ -184,6 +185,8 @@ def run_eval(
     device: str = "cpu",
     max_sequences: int | None = None,
     dataset_options: dict[str, Any] | None = None,
+    prior_scale: float = 1.0,
+    split: str = "test",
 ) -> dict[str, Any]:
     """Evaluate one or several methods on a test set, for one or several frame counts.
 
@@ -202,6 +205,10 @@ def run_eval(
         device: torch device of the predictors.
         max_sequences: at most this many items per category (quick runs).
         dataset_options: extra keyword arguments of the dataset class (``min_frames``, ...).
+        prior_scale: scale of the flow models' prior draws in [0, 1] (1: the paper's
+            sampling; other methods ignore it, see :meth:`quacamfm.flow.PosePrior.sample`).
+        split: ``"test"`` (the default), or ``"val"`` to choose settings on a CO3D-format
+            dataset's validation split without touching its test split.
 
     Returns:
         ``{"format", "config", "methods": {label: config}, "results": [rows], "timing": [rows],
@@ -217,7 +224,11 @@ def run_eval(
     specs = [method] if isinstance(method, str | Predictor) else list(method)
     if not specs:
         raise ValueError("no methods given")
-    predictors = [build_predictor(s, device=device, steps=steps, solver=solver) for s in specs]
+    if split not in ("test", "val"):
+        raise ValueError(f"split must be 'test' or 'val', got {split!r}")
+    prior_scale = check_prior_scale(prior_scale)
+    predictors = [build_predictor(s, device=device, steps=steps, solver=solver,
+                                  prior_scale=prior_scale) for s in specs]
     labels = [p.name for p in predictors]
     if len(set(labels)) != len(labels):
         raise ValueError(f"method labels must be unique, got {labels}; name them with "
@@ -228,8 +239,8 @@ def run_eval(
         "config": {"dataset": str(dataset_spec) if isinstance(dataset_spec, str | DatasetSpec)
                    else type(dataset_spec).__name__, "frames": frames,
                    "num_hypotheses": int(num_hypotheses), "seed": int(seed), "steps": int(steps),
-                   "solver": solver, "protocols": protos, "device": str(device),
-                   "max_sequences": max_sequences,
+                   "solver": solver, "prior_scale": prior_scale, "split": split,
+                   "protocols": protos, "device": str(device), "max_sequences": max_sequences,
                    "dataset_options": {k: str(v) for k, v in options.items()}},
         "methods": {p.name: p.config for p in predictors},
         "results": [], "timing": [], "samples": [],
@@ -240,11 +251,11 @@ def run_eval(
             key = (pred.image_size, bool(pred.needs_images))
             if key not in cache:
                 cache[key] = _dataset_for(dataset_spec, n, pred.image_size, pred.needs_images,
-                                          seed, options)
+                                          seed, options, split)
             ds = cache[key]
             idx = items_per_category(ds, max_sequences)
             if not idx:
-                raise ValueError(_no_items(dataset_spec, n, ds))
+                raise ValueError(_no_items(dataset_spec, n, ds, split))
             log.info("eval %s N=%d on %d items", pred.name, n, len(idx))
             out = evaluate_predictor(pred, ds, n, int(num_hypotheses), seed, protos, idx)
             for sel, by_proto in out["tables"].items():
@@ -265,16 +276,17 @@ def run_eval(
     return results
 
 
-def _no_items(spec: Any, n: int, ds: Any) -> str:
-    """Why a test set has no item of ``n`` frames (from the dataset's reading statistics)."""
-    msg = f"no test items of --frames {n} in {spec}"
+def _no_items(spec: Any, n: int, ds: Any, split: str = "test") -> str:
+    """Why a test (or validation) set has no item of ``n`` frames (from the dataset's reading
+    statistics)."""
+    msg = f"no {split} items of --frames {n} in {spec}"
     st = getattr(ds, "stats", None)
     if not isinstance(st, dict) or not st.get("sequences_read"):
-        return msg + " (the test split is empty)"
+        return msg + f" (the {split} split is empty)"
     longest = st.get("longest_sequence")
     few = st.get("dropped_few_frames", 0)
-    why = (f": {st['sequences_read']} test sequences read, the longest has {longest} frames"
-           if longest is not None else f": {st['sequences_read']} test sequences read")
+    why = (f": {st['sequences_read']} {split} sequences read, the longest has {longest} frames"
+           if longest is not None else f": {st['sequences_read']} {split} sequences read")
     if few:
         why += (f"; {few} have fewer than the {getattr(ds, 'min_frames', n)} frames required "
                 "(ask for fewer --frames, or lower --min-frames)")

@@ -1,10 +1,12 @@
 """Ablation sweeps: one evaluation over several settings of the flow-matching predictors.
 
 ``--sweep steps=20,30,50,80`` (integration steps), ``--sweep solver=euler,heun,midpoint``
-(ODE solver) and ``--sweep backbone=RUN_A,RUN_B`` (a list of checkpoints, e.g. trained with
-different backbones). Each setting becomes one method row labelled ``"<method> [key=value]"``;
-methods without the swept setting (``oracle``, ``random``, baselines without ``steps``) are
-evaluated once. Frame-count sweeps are ``--frames 3:20`` (see :func:`run_eval`).
+(ODE solver), ``--sweep prior_scale=0,0.5,1`` (scale of the flow's prior draws) and
+``--sweep backbone=RUN_A,RUN_B`` (a list of checkpoints, e.g. trained with different
+backbones). Each setting becomes one method row labelled ``"<method> [key=value]"``; methods
+without the swept setting (``oracle``, ``random``, baselines without ``steps``, the non-flow
+models for ``prior_scale``) are evaluated once. Frame-count sweeps are ``--frames 3:20`` (see
+:func:`run_eval`).
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from quacamfm.flow import check_prior_scale
 from quacamfm.flow.solvers import SOLVERS
 from quacamfm.inference.predictor import Predictor
 from quacamfm.methods import build_predictor
@@ -24,7 +27,7 @@ from .runner import run_eval
 __all__ = ["SWEEP_KEYS", "parse_sweep", "expand_sweep", "run_sweep"]
 
 #: sweepable settings
-SWEEP_KEYS = ("steps", "solver", "backbone")
+SWEEP_KEYS = ("steps", "solver", "prior_scale", "backbone")
 
 
 def parse_sweep(text: str) -> tuple[str, list[Any]]:
@@ -50,6 +53,15 @@ def parse_sweep(text: str) -> tuple[str, list[Any]]:
         if bad:
             raise ValueError(f"unknown solver(s) {bad} in sweep; expected {list(SOLVERS)}")
         return key, [v.lower() for v in values]
+    if key == "prior_scale":
+        out = []
+        for v in values:
+            try:
+                out.append(check_prior_scale(float(v)))
+            except ValueError:
+                raise ValueError(f"sweep prior_scale values must be numbers in [0, 1], got "
+                                 f"{v!r} in {vals!r}") from None
+        return key, out
     for v in values:
         if not Path(v).exists():
             raise FileNotFoundError(f"sweep backbone: checkpoint or run directory not found: {v}")
@@ -62,7 +74,7 @@ def expand_sweep(
     **options: Any,
 ) -> list[Predictor]:
     """Predictors of a sweep (see the module docstring). ``options``: ``device``, ``steps``,
-    ``solver`` defaults for the methods."""
+    ``solver``, ``prior_scale`` defaults for the methods."""
     key, values = parse_sweep(sweep) if isinstance(sweep, str) else (sweep[0], list(sweep[1]))
     out: list[Predictor] = []
     if key == "backbone":
@@ -78,7 +90,7 @@ def expand_sweep(
         return out
     for m in methods:
         base = build_predictor(m, **options)
-        if not hasattr(base, key):
+        if not hasattr(base, key) or (key == "prior_scale" and not base.has_prior_scale):
             out.append(base)
             continue
         for v in values:
@@ -93,7 +105,7 @@ def expand_sweep(
 def run_sweep(methods: Sequence[str | Predictor], sweep: str, dataset_spec: Any,
               **kwargs: Any) -> dict[str, Any]:
     """:func:`run_eval` over the predictors of :func:`expand_sweep` (``kwargs`` as run_eval's)."""
-    opts = {k: kwargs[k] for k in ("device", "steps", "solver") if k in kwargs}
+    opts = {k: kwargs[k] for k in ("device", "steps", "solver", "prior_scale") if k in kwargs}
     preds = expand_sweep(methods, sweep, **opts)
     out_dir = kwargs.pop("out_dir", None)
     res = run_eval(preds, dataset_spec, **kwargs)

@@ -12,7 +12,7 @@ from .paths import (
     TranslationLerpPath,
     build_rotation_path,
 )
-from .priors import PosePrior
+from .priors import PosePrior, check_prior_scale
 from .solvers import SolverMethod, SolverResult, integrate
 
 __all__ = [
@@ -23,6 +23,7 @@ __all__ = [
     "get_manifold",
     "SolverMethod",
     "PosePrior",
+    "check_prior_scale",
     "PathSample",
     "RotationPath",
     "SlerpPath",

@@ -14,7 +14,7 @@ from typing import Any
 
 import torch
 
-from quacamfm.flow import PosePrior, SolverMethod
+from quacamfm.flow import PosePrior, SolverMethod, check_prior_scale
 from quacamfm.flow.solvers import DEFAULT_SOLVER
 from quacamfm.geometry.quaternion import quat_to_rotmat
 from quacamfm.models.base import PoseModel, SampleOutput, check_num_hypotheses
@@ -48,6 +48,8 @@ class ModelPredictor(Predictor):
     Args:
         model: a :class:`~quacamfm.models.base.PoseModel`.
         steps: integration steps; solver: a :class:`~quacamfm.flow.SolverMethod` name.
+        prior_scale: scale of the prior's draws in [0, 1] (flow models only,
+            :meth:`~quacamfm.flow.PosePrior.sample`; 1, the paper's sampling, by default).
         image_size: crop size the model was trained on (default ``model.cfg.image_size``).
         name: table label; method: catalog name (``config["method"]``); checkpoint: its file.
     """
@@ -64,10 +66,18 @@ class ModelPredictor(Predictor):
         name: str = "quacamfm",
         checkpoint: str | None = None,
         method: str | None = None,
+        prior_scale: float = 1.0,
     ) -> None:
         super().__init__(device)
         if int(steps) != steps or int(steps) < 1:
             raise ValueError(f"steps must be a positive integer, got {steps!r}")
+        #: whether ``prior_scale`` applies (the model's declared capability)
+        self.has_prior_scale = bool(getattr(model, "has_prior_scale", False))
+        self.prior_scale = check_prior_scale(prior_scale)
+        if self.prior_scale != 1.0 and not self.has_prior_scale:
+            raise ValueError(f"{name}: prior scale {prior_scale!r} applies to the flow models "
+                             f"(quacamfm, quacamfm-lerp) only; {method or name} samples "
+                             "without that prior")
         self.model = model.to(self.device).eval()
         self.steps = int(steps)
         self.solver = SolverMethod(solver).value
@@ -82,6 +92,8 @@ class ModelPredictor(Predictor):
                        "checkpoint": checkpoint, "image_size": self.image_size,
                        "rotation_path": getattr(cfg, "rotation_path", None),
                        "backbone": getattr(cfg, "backbone", None)}
+        if self.has_prior_scale:
+            self.config["prior_scale"] = self.prior_scale
 
     def images(self, item: dict[str, Any]) -> torch.Tensor:
         """``(1, N, 3, S, S)`` on the predictor's device."""
@@ -107,8 +119,13 @@ class ModelPredictor(Predictor):
         """``model.sample`` on the encoded item, and facts for ``Prediction.extra`` (a subclass
         may wrap the velocity field)."""
         out = self.model.sample(feats, k, generator, steps=self.steps, solver=self.solver,
-                                record=record)
+                                record=record, **self.sample_options())
         return out, {}
+
+    def sample_options(self) -> dict[str, Any]:
+        """Keyword arguments of ``model.sample`` beyond the common ones: ``prior_scale`` for a
+        flow model (read at call time, so a sweep may set the attribute)."""
+        return {"prior_scale": self.prior_scale} if self.has_prior_scale else {}
 
     @torch.no_grad()
     def predict(

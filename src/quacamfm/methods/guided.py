@@ -65,7 +65,7 @@ class GuidedPredictor(ModelPredictor):
         t1 = time.perf_counter()
         guide = EpipolarGuidance(K, matches, self.guidance, steps=self.steps)
         out = self.model.sample(feats, k, generator, steps=self.steps, solver=self.solver,
-                                record=record, velocity_wrapper=guide)
+                                record=record, velocity_wrapper=guide, **self.sample_options())
         info = {"time_matching_s": t1 - t0, "time_guided_flow_s": time.perf_counter() - t1,
                 **{f"guidance_{a}": b for a, b in (guide.info | source).items()}}
         return out, info
@@ -85,6 +85,7 @@ def _build(ctx: BuildContext) -> GuidedPredictor:
     return GuidedPredictor(ctx.model, guidance=GuidanceConfig(**ctx.arg_options),
                            steps=ctx.option("steps", 30),
                            solver=ctx.option("solver", DEFAULT_SOLVER), device=ctx.device,
+                           prior_scale=ctx.option("prior_scale", 1.0),
                            name=ctx.label, checkpoint=ctx.checkpoint)
 
 

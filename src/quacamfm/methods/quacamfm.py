@@ -15,10 +15,11 @@ __all__ = ["QUACAMFM", "QUACAMFM_LERP", "build_flow_predictor"]
 
 
 def build_flow_predictor(ctx: BuildContext) -> ModelPredictor:
-    """The flow model of ``ctx.model`` with the run's ``steps`` (default 30) and ``solver``
-    (default Euler, the paper's)."""
+    """The flow model of ``ctx.model`` with the run's ``steps`` (default 30), ``solver``
+    (default Euler, the paper's) and ``prior_scale`` (default 1, the paper's prior)."""
     return ModelPredictor(ctx.model, steps=ctx.option("steps", 30),
                           solver=ctx.option("solver", DEFAULT_SOLVER), device=ctx.device,
+                          prior_scale=ctx.option("prior_scale", 1.0),
                           name=ctx.label, checkpoint=ctx.checkpoint,
                           method=ctx.options.get("method"))
 

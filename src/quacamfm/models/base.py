@@ -11,7 +11,9 @@ A pose model (:class:`PoseModel` subclass) provides
 * ``sample(feats, num_hypotheses, generator, steps, solver, record) -> SampleOutput``,
 * ``predict(images, ...)`` = ``sample(encode(images), ...)``,
 * ``can_record``: whether ``sample(record=True)`` returns the states of the whole path (a
-  declared capability, not probed).
+  declared capability, not probed),
+* ``has_prior_scale``: whether ``sample`` takes ``prior_scale`` (the flow models, whose
+  prior draws it scales; declared, not probed).
 """
 
 from __future__ import annotations
@@ -110,6 +112,8 @@ class PoseModel(nn.Module):
 
     #: ``sample(record=True)`` returns the states of the whole path
     can_record: bool = True
+    #: ``sample`` takes ``prior_scale`` (see :meth:`quacamfm.flow.PosePrior.sample`)
+    has_prior_scale: bool = False
 
     def __init__(
         self, cfg: ModelConfig, build_backbone: bool = True, feat_dim: int | None = None

@@ -55,6 +55,8 @@ class PoseFlowModel(PoseModel):
     """QuacamFM / QuacamFM-lerp velocity model (see the module docstring); the arguments are
     :class:`~quacamfm.models.base.PoseModel`'s."""
 
+    has_prior_scale = True
+
     def __init__(
         self, cfg: ModelConfig, build_backbone: bool = True, feat_dim: int | None = None
     ) -> None:
@@ -203,6 +205,7 @@ class PoseFlowModel(PoseModel):
         solver: str = DEFAULT_SOLVER,
         record: bool = False,
         velocity_wrapper: Callable[[VelocityFn], VelocityFn] | None = None,
+        prior_scale: float = 1.0,
     ) -> SampleOutput:
         """Draw ``K = num_hypotheses`` pose sets per sample from features ``(B, N, D_feat)``.
 
@@ -215,6 +218,10 @@ class PoseFlowModel(PoseModel):
         (v_rot, v_trans)`` into the field that is integrated (e.g. geometric guidance,
         :class:`quacamfm.inference.guidance.EpipolarGuidance`); ``None`` integrates the learnt
         field itself.
+
+        ``prior_scale`` scales the prior's draws (:meth:`PosePrior.sample`): 1 is the paper's
+        sampling; 0 starts every hypothesis at the identity and the origin, so the K hypotheses
+        coincide.
         """
         if not isinstance(generator, torch.Generator):
             raise TypeError("sample needs a torch.Generator (seeded by the caller)")
@@ -224,7 +231,7 @@ class PoseFlowModel(PoseModel):
         tok = self.net.frame_tokens(feats).repeat_interleave(K, dim=0)
         q0, tau0 = self.prior.sample(  # the state stays >= float32 under autocast
             (B * K, N), generator, dtype=full_precision_dtype(feats.dtype),
-            device=generator.device
+            device=generator.device, scale=prior_scale
         )
         q0, tau0 = q0.to(feats.device), tau0.to(feats.device)
 
