@@ -52,7 +52,8 @@ def _method(path: Path, d: dict, label: str | None) -> str:
 
 #: config entries two runs must share to be paired (the seed is a subset's own, or only the
 #: sampling noise of a synthetic item, which pairing by item keeps fair)
-_PAIRED_CONFIG = ("dataset", "frames", "num_hypotheses", "steps", "solver", "dataset_options")
+_PAIRED_CONFIG = ("dataset", "split", "frames", "num_hypotheses", "steps", "solver",
+                  "dataset_options")
 
 
 def _paired_keys(any_hypotheses: bool) -> tuple[str, ...]:
@@ -64,7 +65,10 @@ def _paired_keys(any_hypotheses: bool) -> tuple[str, ...]:
 def _check_alike(what: str, a: Path, b: Path, cfg_a: dict, cfg_b: dict,
                  keys: tuple[str, ...]) -> None:
     """Refuse to pair two runs whose configs differ in ``keys``, naming the entries."""
-    diff = {k: (cfg_a.get(k), cfg_b.get(k)) for k in keys if cfg_a.get(k) != cfg_b.get(k)}
+    def get(cfg: dict, k: str):  # results written before eval had --split are of the test split
+        return cfg.get(k, "test") if k == "split" else cfg.get(k)
+
+    diff = {k: (get(cfg_a, k), get(cfg_b, k)) for k in keys if get(cfg_a, k) != get(cfg_b, k)}
     if diff:
         raise ValueError(f"{what}: {a} and {b} were not evaluated alike ({diff}); they cannot "
                          "be paired")

@@ -94,3 +94,19 @@ def test_items_of_a_consensus_need_any_hypotheses(paired, tmp_path):
         paired.compare(a, b, ["heldout"])
     row = paired.compare(a, b, ["heldout"], any_hypotheses=True).splitlines()[-1]
     assert row.startswith("| heldout | 3 | 2.0 / 3.0 | 3 |")
+
+
+def test_items_of_another_split_are_refused(paired, tmp_path):
+    """A validation-split run does not pair with a test-split one; a run written before eval
+    recorded its split counts as the test split."""
+    a = _write_items(tmp_path / "a", [1.0, 2.0, 3.0])
+    b = _write_items(tmp_path / "b", [2.0, 3.0, 4.0])
+    path = b / "heldout" / "metrics.json"
+    d = json.loads(path.read_text())
+    d["config"]["split"] = "test"
+    path.write_text(json.dumps(d))
+    assert paired.compare(a, b, ["heldout"]).splitlines()[-1].startswith("| heldout | 3 |")
+    d["config"]["split"] = "val"
+    path.write_text(json.dumps(d))
+    with pytest.raises(ValueError, match="split"):
+        paired.compare(a, b, ["heldout"])
