@@ -860,3 +860,60 @@ PYTHONPATH=src python benchmarks/generalisation.py report out/gen_agg12/{Deep24k
   --out docs/generalisation/depth/tm12
 PYTHONPATH=src python benchmarks/generalisation.py report \
   out/gen_agg12_20/{Deep24k,Deep8L24k,Deep24kSeed1} --out docs/generalisation/depth/tm12_draws20
+# 22. eight layers at a second seed (docs/generalisation/depth8_seed1.md, checks fixed before
+#     the results), from a snapshot of src, one thread, beside section 23's evaluations
+OMP_NUM_THREADS=1 quacamfm train $M24 --steps 24000 --set model.num_layers=8 --seed 1 \
+  --out runs/v22_arc_mirror24k_deep8_seed1
+R8=quacamfm:runs/v22_arc_mirror24k_deep8_seed1
+# as run: two halves side by side, one thread each (the first hypothesis, then TM and TM12)
+(evm Deep8L24kSeed1 $R8
+ OMP_NUM_THREADS=1 memo Deep8L24kSeed1 v22_arc_mirror24k_deep8_seed1) &
+(g20 out/gen_agg20/Deep8L24kSeed1 TMDeep8L24kSeed1=consensus:ensemble:$R8+mirrored:$R8
+ HYP=12 g20 out/gen_agg12_20/Deep8L24kSeed1 TM12Deep8L24kSeed1=consensus:ensemble:$R8+mirrored:$R8
+ agg Deep8L24kSeed1 heldout $H TMDeep8L24kSeed1=consensus:ensemble:$R8+mirrored:$R8
+ HYP=12 AGG=out/gen_agg12 agg Deep8L24kSeed1 heldout $H \
+   TM12Deep8L24kSeed1=consensus:ensemble:$R8+mirrored:$R8) &
+wait
+# 23. the prior's scale at sampling (docs/generalisation/prior_scale.md, rule fixed before the
+#     results): selection on the v2.2 validation split, then the held-out style at every scale,
+#     the real photos (20 subsets), the v2.2 test split and the embedded model at S* = 0.75
+for x in $DEEP; do
+  OMP_NUM_THREADS=1 quacamfm eval --method ${x%%:*}=quacamfm:runs/${x#*:} \
+    --data synthetic:data/synth_arc:seen --split val --frames 10 \
+    --sweep prior_scale=0,0.25,0.5,0.75,1 --protocol posediffusion --no-plots \
+    --out out/prior_scale/val/${x%%:*}
+done
+for x in $DEEP; do
+  OMP_NUM_THREADS=1 quacamfm eval --method ${x%%:*}=quacamfm:runs/${x#*:} --data $H \
+    --frames 10 --max-sequences 100 --sweep prior_scale=0,0.25,0.5,0.75,1 \
+    --protocol posediffusion --no-plots --out out/prior_scale/${x%%:*}/heldout
+done
+S=0.75
+# ps20 LABEL METHOD: the real photos over 20 subsets at S*, into out/prior_scale20/LABEL
+ps20() {
+  OMP_NUM_THREADS=1 PYTHONPATH=src python benchmarks/generalisation.py \
+    --out out/prior_scale20/$1 --method "$1=$2" --sets apple,fox --draws 20 \
+    --extra --prior-scale $S
+}
+for x in $DEEP; do ps20 ${x%%:*} quacamfm:runs/${x#*:}; done
+ps20 Old $old
+for x in $DEEP; do
+  OMP_NUM_THREADS=1 quacamfm eval --method ${x%%:*}=quacamfm:runs/${x#*:} \
+    --data synthetic:data/synth_arc:seen --frames 10 --max-sequences 25 --prior-scale $S \
+    --protocol posediffusion --no-plots --out out/prior_scale/${x%%:*}/v22test
+done
+OMP_NUM_THREADS=1 quacamfm eval --method Old=$old --data $H --frames 10 --max-sequences 100 \
+  --prior-scale $S --protocol posediffusion --no-plots --out out/prior_scale/Old/heldout
+# the two tests added after Deep24k's and Deep24kSeed1's held-out rows (prior_scale.md): real
+# photos at S = 0 (three deeper runs and the embedded model), and Deep8L24kSeed1 at S = 0
+
+for x in $DEEP; do
+  OMP_NUM_THREADS=1 PYTHONPATH=src python benchmarks/generalisation.py \
+    --out out/prior_scale0_20/${x%%:*} --method "${x%%:*}=quacamfm:runs/${x#*:}" \
+    --sets apple,fox --draws 20 --extra --prior-scale 0
+done
+OMP_NUM_THREADS=1 PYTHONPATH=src python benchmarks/generalisation.py --out out/prior_scale0_20/Old \
+  --method "Old=$old" --sets apple,fox --draws 20 --extra --prior-scale 0
+OMP_NUM_THREADS=1 quacamfm eval --method Deep8L24kSeed1=$R8 --data $H --frames 10 \
+  --max-sequences 100 --prior-scale 0 --protocol posediffusion --no-plots \
+  --out out/prior_scale0/Deep8L24kSeed1/heldout
