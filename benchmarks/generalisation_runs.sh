@@ -865,7 +865,8 @@ PYTHONPATH=src python benchmarks/generalisation.py report \
 OMP_NUM_THREADS=1 quacamfm train $M24 --steps 24000 --set model.num_layers=8 --seed 1 \
   --out runs/v22_arc_mirror24k_deep8_seed1
 R8=quacamfm:runs/v22_arc_mirror24k_deep8_seed1
-# as run: two halves side by side, one thread each (the first hypothesis, then TM and TM12)
+# as run: two halves side by side, one thread each (the first hypothesis; TM and TM12), the
+# two held-out TM evals in a third process once the first half had finished
 (evm Deep8L24kSeed1 $R8
  OMP_NUM_THREADS=1 memo Deep8L24kSeed1 v22_arc_mirror24k_deep8_seed1) &
 (g20 out/gen_agg20/Deep8L24kSeed1 TMDeep8L24kSeed1=consensus:ensemble:$R8+mirrored:$R8
