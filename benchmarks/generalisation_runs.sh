@@ -875,6 +875,39 @@ R8=quacamfm:runs/v22_arc_mirror24k_deep8_seed1
  HYP=12 AGG=out/gen_agg12 agg Deep8L24kSeed1 heldout $H \
    TM12Deep8L24kSeed1=consensus:ensemble:$R8+mirrored:$R8) &
 wait
+# Deep8L24kSeed1: item by item, subset by subset, reports, config (depth8_seed1.md)
+P=benchmarks/generalisation_paired.py
+D=docs/generalisation/depth8_seed1
+L=Deep8L24kSeed1
+mkdir -p $D
+{
+  echo "## First hypothesis, item by item (held-out style, v2.2 test split)"
+  python $P out/gen_x/$L out/gen_x/MirrorArc24kSeed1 --sets heldout,v22test
+  python $P out/gen_x/$L out/gen_x/Deep24kSeed1 --sets heldout,v22test
+  python $P out/gen_x/$L out/gen_x/Deep8L24k --sets heldout,v22test
+  python $P out/gen_x/$L out/gen_x/MirrorArc48k --sets heldout,v22test
+  echo; echo "## Real photos, 20 subsets"
+  python $P out/gen_x20/$L out/gen_x20/MirrorArc24kSeed1 --subsets apple,fox
+  python $P out/gen_x20/$L out/gen_x20/Deep24kSeed1 --subsets apple,fox
+  python $P out/gen_x20/$L out/gen_x20/Old --subsets apple,fox
+  echo; echo "## TM12 against TM (the second check: apple), and TM against the first hypothesis and TM24Seed1"
+  python $P out/gen_agg12_20/$L out/gen_agg20/$L --subsets apple,fox --label-a TM12$L --label-b TM$L --any-hypotheses
+  python $P out/gen_agg20/$L out/gen_x20/$L --subsets apple,fox --label-a TM$L --any-hypotheses
+  python $P out/gen_agg/$L out/gen_x/$L --sets heldout --label-a TM$L --any-hypotheses
+  python $P out/gen_agg/$L out/gen_agg/b24s1 --sets heldout --label-a TM$L --label-b TM24Seed1
+  python $P out/gen_agg20/$L out/gen_b24s1_20 --subsets apple,fox --label-a TM$L --label-b TM24Seed1
+  python $P out/gen_agg12/$L out/gen_agg/$L --sets heldout --label-a TM12$L --label-b TM$L --any-hypotheses
+} > $D/paired.md 2>&1
+G="env PYTHONPATH=src python benchmarks/generalisation.py report"
+$G out/gen_x/$L --out $D/synthetic > /dev/null
+$G out/gen_x20/$L --out $D/draws20 > /dev/null
+$G out/gen_agg/$L --out $D/aggregation > /dev/null
+$G out/gen_agg20/$L --out $D/aggregation_draws20 > /dev/null
+$G out/gen_agg12/$L --out $D/tm12 > /dev/null
+$G out/gen_agg12_20/$L --out $D/tm12_draws20 > /dev/null
+mkdir -p $D/train_eval && cp out/gen_x/$L/train_eval.txt $D/train_eval/$L.txt
+cp runs/v22_arc_mirror24k_deep8_seed1/config.json docs/generalisation/v22_arc_mirror24k_deep8_seed1_config.json
+cp runs/v22_arc_mirror24k_deep8_seed1/metrics.csv docs/generalisation/v22_arc_mirror24k_deep8_seed1_metrics.csv
 # 23. the prior's scale at sampling (docs/generalisation/prior_scale.md, rule fixed before the
 #     results): selection on the v2.2 validation split, then the held-out style at every scale,
 #     the real photos (20 subsets), the v2.2 test split and the embedded model at S* = 0.75
@@ -918,3 +951,44 @@ OMP_NUM_THREADS=1 PYTHONPATH=src python benchmarks/generalisation.py --out out/p
 OMP_NUM_THREADS=1 quacamfm eval --method Deep8L24kSeed1=$R8 --data $H --frames 10 \
   --max-sequences 100 --prior-scale 0 --protocol posediffusion --no-plots \
   --out out/prior_scale0/Deep8L24kSeed1/heldout
+# the pairings and reports of prior_scale.md
+P=benchmarks/generalisation_paired.py
+D=docs/generalisation/prior_scale
+mkdir -p $D
+{
+  echo "## Held-out style: S* = 0.75 against S = 1 (the check), and the sweep's S = 1 rows against the earlier evaluation (a consistency check: identical)"
+  for x in Deep24k Deep24kSeed1 Deep8L24k; do
+    python $P out/prior_scale/$x out/gen_x/$x --sets heldout --label-a "$x [prior_scale=0.75]"
+  done
+  for x in Deep24k Deep24kSeed1 Deep8L24k; do
+    python $P out/prior_scale/$x out/gen_x/$x --sets heldout --label-a "$x [prior_scale=1.0]"
+  done
+  echo; echo "## Held-out style: S = 0 against S = 1 (exploratory for these three runs)"
+  for x in Deep24k Deep24kSeed1 Deep8L24k; do
+    python $P out/prior_scale/$x out/gen_x/$x --sets heldout --label-a "$x [prior_scale=0.0]"
+  done
+  echo; echo "## The embedded model at S* = 0.75, held-out style"
+  python $P out/prior_scale/Old out/gen_agg/old1 --sets heldout
+  echo; echo "## v2.2 test split at S* = 0.75 against S = 1"
+  for x in Deep24k Deep24kSeed1 Deep8L24k; do
+    python $P out/prior_scale/$x out/gen_x/$x --sets v22test
+  done
+  echo; echo "## Real photos over 20 subsets, S* = 0.75 against S = 1"
+  for x in Deep24k Deep24kSeed1 Deep8L24k Old; do
+    python $P out/prior_scale20/$x out/gen_x20/$x --subsets apple,fox
+  done
+  echo; echo "## Real photos over 20 subsets, S = 0 against S = 1 (the test added after the held-out rows)"
+  for x in Deep24k Deep24kSeed1 Deep8L24k Old; do
+    python $P out/prior_scale0_20/$x out/gen_x20/$x --subsets apple,fox
+  done
+  if [ -f out/prior_scale0/Deep8L24kSeed1/heldout/metrics.json ]; then
+    echo; echo "## Deep8L24kSeed1 (new model): S = 0 against S = 1, held-out style (the other added test)"
+    python $P out/prior_scale0/Deep8L24kSeed1 out/gen_x/Deep8L24kSeed1 --sets heldout
+  fi
+} > $D/paired.md 2>&1
+for x in Deep24k Deep24kSeed1 Deep8L24k Old; do
+  cp out/prior_scale/$x/heldout/tables.md $D/heldout_$x.md
+done
+for x in Deep24k Deep24kSeed1 Deep8L24k; do cp out/prior_scale/$x/v22test/tables.md $D/v22test_$x.md; done
+PYTHONPATH=src python benchmarks/generalisation.py report out/prior_scale20/{Deep24k,Deep24kSeed1,Deep8L24k,Old} --out $D/draws20_s075
+PYTHONPATH=src python benchmarks/generalisation.py report out/prior_scale0_20/{Deep24k,Deep24kSeed1,Deep8L24k,Old} --out $D/draws20_s0
