@@ -8,8 +8,10 @@ Reads ``A/<set>/metrics.json`` and ``B/<set>/metrics.json`` (written by
 ``benchmarks/generalisation.py``: the same test items and seeds for every method) and compares,
 on the items both have, the per-item mean rotation and translation-direction errors of the
 first hypothesis: medians, on how many items A is lower, and the two-sided Wilcoxon
-signed-rank p-value. A difference of a point or two in RRA@15 over 100 items is often within
-the item-to-item spread; this says whether it is. Runs evaluated differently (data, frames,
+signed-rank p-value; and, where both runs recorded it (evaluations since `rra15_first` was
+added to the samples), the per-item RRA@15 (the share of the item's pairs within 15 degrees),
+the figure the tables average. A difference of a point or two in RRA@15 over 100 items is often
+within the item-to-item spread; this says whether it is. Runs evaluated differently (data, frames,
 steps, solver, dataset options) are refused, since their items would pair silently by index.
 
 ``--subsets apple,fox`` compares the real photo sets subset by subset instead: the RRA@15 of
@@ -75,24 +77,39 @@ def _check_alike(what: str, a: Path, b: Path, cfg_a: dict, cfg_b: dict,
 
 
 def _errors(run: Path, name: str, label: str | None = None
-            ) -> tuple[str, dict, dict[tuple[int, str], tuple[float, float]]]:
-    """``(method, config, {(index, sequence): (rotation, translation error)})`` of the first
-    hypothesis in ``run/<name>/metrics.json``."""
+            ) -> tuple[str, dict, dict[tuple[int, str], tuple[float, float, float | None]]]:
+    """``(method, config, {(index, sequence): (rotation, translation error, RRA@15)})`` of the
+    first hypothesis in ``run/<name>/metrics.json`` (the item's RRA@15 is None in results
+    written before eval recorded it)."""
     path = run / name / "metrics.json"
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no results of set {name!r} for {run}")
     d = json.loads(path.read_text())
     method = _method(path, d, label)
     return method, d["config"], {(s["index"], s["sequence"]): (s["mean_rot_err_deg_first"],
-                                                               s["mean_trans_err_deg_first"])
+                                                               s["mean_trans_err_deg_first"],
+                                                               s.get("rra15_first"))
                                  for s in d["samples"] if s.get("method", method) == method}
+
+
+def _rra_line(name: str, keys: list, ea: dict, eb: dict) -> str | None:
+    """Per-item RRA@15 (percent of an item's pairs within 15 degrees) of A against B, when both
+    runs recorded it: means, items where A is higher / lower, Wilcoxon p."""
+    if any(ea[k][2] is None or eb[k][2] is None for k in keys):
+        return None
+    x = np.array([ea[k][2] for k in keys])
+    y = np.array([eb[k][2] for k in keys])
+    p = wilcoxon(x, y).pvalue if np.any(x != y) else 1.0
+    return (f"- {name}: per-item RRA@15 (the item's pairs within 15 degrees), mean {x.mean():.1f}"
+            f" / {y.mean():.1f}, A higher on {(x > y).sum()} items and lower on {(x < y).sum()},"
+            f" Wilcoxon p = {p:.2g}")
 
 
 def compare(a: Path, b: Path, sets: list[str], label_a: str | None = None,
             label_b: str | None = None, any_hypotheses: bool = False) -> str:
     """The item-by-item table; runs evaluated differently (data, frames, steps, ...) are
     refused, and so are different numbers of hypotheses unless ``any_hypotheses``."""
-    rows = []
+    rows, notes = [], []
     for name in sets:
         la, ca, ea = _errors(a, name, label_a)
         lb, cb, eb = _errors(b, name, label_b)
@@ -107,11 +124,14 @@ def compare(a: Path, b: Path, sets: list[str], label_a: str | None = None,
             p = wilcoxon(x, y).pvalue if np.any(x != y) else 1.0
             cells.append(f"{np.median(x):.1f} / {np.median(y):.1f} | {(x < y).sum()} | {p:.2g}")
         rows.append("| " + " | ".join(cells) + " |")
+        line = _rra_line(name, keys, ea, eb)
+        if line is not None:
+            notes.append(line)
     head = (f"A = {la}, B = {lb}: per-item mean errors of the first hypothesis (degrees), "
             "median A / median B, items where A is lower, Wilcoxon signed-rank p (two-sided).\n\n"
             "| set | items | rotation: medians | A lower | p | translation: medians | A lower "
             "| p |\n|---|---:|---:|---:|---:|---:|---:|---:|")
-    return head + "\n" + "\n".join(rows)
+    return head + "\n" + "\n".join(rows) + ("\n\n" + "\n".join(notes) if notes else "")
 
 
 def _subset_rra(run: Path, name: str, label: str | None = None

@@ -110,3 +110,18 @@ def test_items_of_another_split_are_refused(paired, tmp_path):
     path.write_text(json.dumps(d))
     with pytest.raises(ValueError, match="split"):
         paired.compare(a, b, ["heldout"])
+
+
+def test_per_item_rra_line_when_both_runs_recorded_it(paired, tmp_path):
+    a = _write_items(tmp_path / "a", [1.0, 2.0, 3.0, 4.0])
+    b = _write_items(tmp_path / "b", [2.0, 3.0, 4.0, 5.0])
+    assert "per-item RRA@15" not in paired.compare(a, b, ["heldout"])  # older results: no line
+    for root, rra in ((a, [100.0, 50.0, 80.0, 90.0]), (b, [50.0, 50.0, 40.0, 60.0])):
+        path = root / "heldout" / "metrics.json"
+        d = json.loads(path.read_text())
+        for smp, v in zip(d["samples"], rra):
+            smp["rra15_first"] = v
+        path.write_text(json.dumps(d))
+    line = paired.compare(a, b, ["heldout"]).splitlines()[-1]
+    assert line.startswith("- heldout: per-item RRA@15")
+    assert "mean 80.0 / 50.0, A higher on 3 items and lower on 0" in line

@@ -135,6 +135,15 @@ def test_same_items_and_seeds_for_every_method(synth):
     ra = [s["mean_rot_err_deg_first"] for s in a["samples"] if s["method"] == "random"]
     rb = [s["mean_rot_err_deg_first"] for s in b["samples"] if s["method"] == "other"]
     assert ra == rb
+    # per-item RRA@15 / RTA@15: the oracle's are 100; every item has the same N, so their mean
+    # per category is the table's pooled figure
+    assert all(s["rra15_first"] == s["rta15_first"] == 100.0 for s in a["samples"]
+               if s["method"] == "oracle")
+    row = next(r for r in a["results"] if r["method"] == "random")
+    for cat, table in row["per_category"].items():
+        items = [s for s in a["samples"] if s["method"] == "random" and s["category"] == cat]
+        for key, sk in (("RRA@15", "rra15_first"), ("RTA@15", "rta15_first")):
+            assert np.mean([s[sk] for s in items]) == pytest.approx(table[key], abs=1e-9)
 
 
 # ---------------------------------------------------------------- chance level

@@ -145,7 +145,9 @@ def evaluate_predictor(
         samples.append({"index": int(i), "category": cat, "sequence": str(item.get("sequence")),
                         "best_index": int(chosen.get("best_of_k_oracle", 0)),
                         "mean_rot_err_deg_first": float(pd_first[0].mean()),
-                        "mean_trans_err_deg_first": float(pd_first[1].mean())})
+                        "mean_trans_err_deg_first": float(pd_first[1].mean()),
+                        "rra15_first": metrics.accuracy(pd_first[0], 15),
+                        "rta15_first": metrics.accuracy(pd_first[1], 15)})
         for part in times:
             v = pred.extra.get(f"time_{part}_s")
             if v is not None:
