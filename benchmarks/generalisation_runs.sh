@@ -992,3 +992,19 @@ done
 for x in Deep24k Deep24kSeed1 Deep8L24k; do cp out/prior_scale/$x/v22test/tables.md $D/v22test_$x.md; done
 PYTHONPATH=src python benchmarks/generalisation.py report out/prior_scale20/{Deep24k,Deep24kSeed1,Deep8L24k,Old} --out $D/draws20_s075
 PYTHONPATH=src python benchmarks/generalisation.py report out/prior_scale0_20/{Deep24k,Deep24kSeed1,Deep8L24k,Old} --out $D/draws20_s0
+# per-item RRA@15 at S = 0 and 1 (added after all results, prior_scale.md; descriptive): the
+# held-out style scored again, now with each item's RRA@15 in the samples
+for x in $DEEP Deep8L24kSeed1:v22_arc_mirror24k_deep8_seed1; do
+  OMP_NUM_THREADS=1 quacamfm eval --method ${x%%:*}=quacamfm:runs/${x#*:} --data $H --frames 10 \
+    --max-sequences 100 --sweep prior_scale=0,1 --protocol posediffusion --no-plots \
+    --out out/prior_scale_items/${x%%:*}/heldout
+done
+OMP_NUM_THREADS=2 quacamfm eval --method Old=$old --data $H --frames 10 --max-sequences 100 \
+  --sweep prior_scale=0,1 --protocol posediffusion --no-plots --out out/prior_scale_items/Old/heldout
+{
+  for x in Deep24k Deep24kSeed1 Deep8L24k Deep8L24kSeed1 Old; do
+    f=out/prior_scale_items/$x
+    python $P $f $f --sets heldout --label-a "$x [prior_scale=0.0]" --label-b "$x [prior_scale=1.0]"
+    echo
+  done
+} > docs/generalisation/prior_scale/paired_items.md
