@@ -64,13 +64,21 @@ def _paired_keys(any_hypotheses: bool) -> tuple[str, ...]:
     return tuple(k for k in _PAIRED_CONFIG if not (any_hypotheses and k == "num_hypotheses"))
 
 
+#: config entries that results written before eval recorded them hold implicitly
+_CONFIG_DEFAULTS = {"split": "test"}
+
+
+def _wilcoxon_p(x: np.ndarray, y: np.ndarray) -> float:
+    """Two-sided Wilcoxon signed-rank p of paired ``x``, ``y``; 1 when they are identical."""
+    return float(wilcoxon(x, y).pvalue) if np.any(x != y) else 1.0
+
+
 def _check_alike(what: str, a: Path, b: Path, cfg_a: dict, cfg_b: dict,
                  keys: tuple[str, ...]) -> None:
     """Refuse to pair two runs whose configs differ in ``keys``, naming the entries."""
-    def get(cfg: dict, k: str):  # results written before eval had --split are of the test split
-        return cfg.get(k, "test") if k == "split" else cfg.get(k)
-
-    diff = {k: (get(cfg_a, k), get(cfg_b, k)) for k in keys if get(cfg_a, k) != get(cfg_b, k)}
+    va = {k: cfg_a.get(k, _CONFIG_DEFAULTS.get(k)) for k in keys}
+    vb = {k: cfg_b.get(k, _CONFIG_DEFAULTS.get(k)) for k in keys}
+    diff = {k: (va[k], vb[k]) for k in keys if va[k] != vb[k]}
     if diff:
         raise ValueError(f"{what}: {a} and {b} were not evaluated alike ({diff}); they cannot "
                          "be paired")
@@ -99,7 +107,7 @@ def _rra_line(name: str, keys: list, ea: dict, eb: dict) -> str | None:
         return None
     x = np.array([ea[k][2] for k in keys])
     y = np.array([eb[k][2] for k in keys])
-    p = wilcoxon(x, y).pvalue if np.any(x != y) else 1.0
+    p = _wilcoxon_p(x, y)
     return (f"- {name}: per-item RRA@15 (the item's pairs within 15 degrees), mean {x.mean():.1f}"
             f" / {y.mean():.1f}, A higher on {(x > y).sum()} items and lower on {(x < y).sum()},"
             f" Wilcoxon p = {p:.2g}")
@@ -121,7 +129,7 @@ def compare(a: Path, b: Path, sets: list[str], label_a: str | None = None,
         for j in (0, 1):
             x = np.array([ea[k][j] for k in keys])
             y = np.array([eb[k][j] for k in keys])
-            p = wilcoxon(x, y).pvalue if np.any(x != y) else 1.0
+            p = _wilcoxon_p(x, y)
             cells.append(f"{np.median(x):.1f} / {np.median(y):.1f} | {(x < y).sum()} | {p:.2g}")
         rows.append("| " + " | ".join(cells) + " |")
         line = _rra_line(name, keys, ea, eb)
@@ -184,7 +192,7 @@ def compare_subsets(a: Path, b: Path, sets: list[str], label_a: str | None = Non
             _check_alike(f"set {name!r}, seed {k}", a, b, ra[k][1], rb[k][1], keys)
         x = np.array([ra[k][0] for k in seeds])
         y = np.array([rb[k][0] for k in seeds])
-        p = wilcoxon(x, y).pvalue if np.any(x != y) else 1.0
+        p = _wilcoxon_p(x, y)
         rows.append(f"| {name} | {len(seeds)} | {x.mean():.1f} / {y.mean():.1f} | "
                     f"{(x > y).sum()} | {(x < y).sum()} | {p:.2g} | {sign_flip_p(x - y):.2g} |")
     na = a.name if label_a is None else f"{label_a} ({a.name})"

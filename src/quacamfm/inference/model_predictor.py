@@ -71,14 +71,12 @@ class ModelPredictor(Predictor):
         super().__init__(device)
         if int(steps) != steps or int(steps) < 1:
             raise ValueError(f"steps must be a positive integer, got {steps!r}")
-        #: whether ``prior_scale`` applies (the model's declared capability)
-        self.has_prior_scale = bool(getattr(model, "has_prior_scale", False))
+        self.model = model.to(self.device).eval()
         self.prior_scale = check_prior_scale(prior_scale)
         if self.prior_scale != 1.0 and not self.has_prior_scale:
             raise ValueError(f"{name}: prior scale {prior_scale!r} applies to the flow models "
                              f"(quacamfm, quacamfm-lerp) only; {method or name} samples "
                              "without that prior")
-        self.model = model.to(self.device).eval()
         self.steps = int(steps)
         self.solver = SolverMethod(solver).value
         cfg = getattr(model, "cfg", None)
@@ -94,6 +92,11 @@ class ModelPredictor(Predictor):
                        "backbone": getattr(cfg, "backbone", None)}
         if self.has_prior_scale:
             self.config["prior_scale"] = self.prior_scale
+
+    @property
+    def has_prior_scale(self) -> bool:
+        """Whether ``prior_scale`` applies: the model's declared capability."""
+        return bool(getattr(self.model, "has_prior_scale", False))
 
     def images(self, item: dict[str, Any]) -> torch.Tensor:
         """``(1, N, 3, S, S)`` on the predictor's device."""
