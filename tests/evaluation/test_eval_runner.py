@@ -296,6 +296,32 @@ def test_prior_scale_sweep_coinciding_hypotheses_and_cli(synth, tiny_run, tmp_pa
     assert got["methods"]["quacamfm:tiny"]["prior_scale"] == 0.25
 
 
+def test_sweeps_apply_to_the_methods_that_honour_the_setting(tiny_run, tmp_path):
+    """A sweep expands only the methods whose ``sweepable`` names the setting: the trunk
+    baselines (steps fixed by the model) and wrappers are evaluated once, not relabelled
+    copies of one result; a backbone sweep keeps the trunk baselines once."""
+    diff = untrained_run(tmp_path / "diffusion", method="diffusion")
+    reg = untrained_run(tmp_path / "posereg", method="posereg")
+    flow = build_predictor(f"quacamfm:{tiny_run}")
+    assert flow.sweepable == {"steps", "solver", "prior_scale"}
+    lerp = untrained_run(tmp_path / "lerp", rotation_path="lerp")
+    assert build_predictor(f"quacamfm-lerp:{lerp}").sweepable == flow.sweepable
+    assert build_predictor(f"diffusion:{diff}").sweepable == frozenset()
+    assert build_predictor("oracle").sweepable == frozenset()
+    methods = [f"quacamfm:{tiny_run}", f"diffusion:{diff}", f"posereg:{reg}",
+               f"consensus:quacamfm:{tiny_run}", "oracle"]
+    for sweep, labels in (("steps=2,4", ("steps=2", "steps=4")),
+                          ("solver=euler,heun", ("solver=euler", "solver=heun")),
+                          ("prior_scale=0,1", ("prior_scale=0.0", "prior_scale=1.0"))):
+        names = [p.name for p in expand_sweep(methods, sweep)]
+        assert names[:2] == [f"quacamfm:tiny [{lab}]" for lab in labels]
+        assert names[2:] == ["diffusion:diffusion", "posereg:posereg",
+                             "consensus:tiny", "oracle"]
+    swept = expand_sweep([f"diffusion:{diff}", "oracle"], f"backbone={tiny_run}")
+    assert [p.name for p in swept] == ["diffusion:diffusion", "oracle",
+                                       f"quacamfm [backbone={tiny_run.name}]"]
+
+
 def test_validation_split(synth, tmp_path):
     """``split="val"`` evaluates the validation sequences only (here one training sequence of
     a copy moved to val in its set lists); an empty val split is named in the error."""

@@ -4,8 +4,11 @@
 (ODE solver), ``--sweep prior_scale=0,0.5,1`` (scale of the flow's prior draws) and
 ``--sweep backbone=RUN_A,RUN_B`` (a list of checkpoints, e.g. trained with different
 backbones). Each setting becomes one method row labelled ``"<method> [key=value]"``; methods
-without the swept setting (``oracle``, ``random``, baselines without ``steps``, the non-flow
-models for ``prior_scale``) are evaluated once. Frame-count sweeps are ``--frames 3:20`` (see
+that do not honour the swept setting (not in their
+:attr:`~quacamfm.inference.predictor.Predictor.sweepable`: ``oracle``, ``random``, the trunk
+baselines PoseReg and Diffusion, whose steps are fixed, the non-flow models for ``prior_scale``,
+and wrappers such as ``consensus:``) are evaluated once, as are the methods other than the flow
+models in a ``backbone`` sweep. Frame-count sweeps are ``--frames 3:20`` (see
 :func:`run_eval`).
 """
 
@@ -78,9 +81,9 @@ def expand_sweep(
     key, values = parse_sweep(sweep) if isinstance(sweep, str) else (sweep[0], list(sweep[1]))
     out: list[Predictor] = []
     if key == "backbone":
-        for m in methods:  # the non-flow methods still appear once
+        for m in methods:  # the methods other than the flow models still appear once
             p = build_predictor(m, **options)
-            if not hasattr(p, "steps"):
+            if "prior_scale" not in p.sweepable:
                 out.append(p)
         for v in values:
             p = build_predictor(f"quacamfm:{v}", **options)
@@ -90,7 +93,7 @@ def expand_sweep(
         return out
     for m in methods:
         base = build_predictor(m, **options)
-        if not hasattr(base, key) or (key == "prior_scale" and not base.has_prior_scale):
+        if key not in base.sweepable:
             out.append(base)
             continue
         for v in values:

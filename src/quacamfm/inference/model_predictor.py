@@ -98,6 +98,11 @@ class ModelPredictor(Predictor):
         """Whether ``prior_scale`` applies: the model's declared capability."""
         return bool(getattr(self.model, "has_prior_scale", False))
 
+    @property
+    def sweepable(self) -> frozenset[str]:  # type: ignore[override]
+        """``steps`` and ``solver`` (the integration), and ``prior_scale`` for a flow model."""
+        return frozenset({"steps", "solver"} | ({"prior_scale"} if self.has_prior_scale else set()))
+
     def images(self, item: dict[str, Any]) -> torch.Tensor:
         """``(1, N, 3, S, S)`` on the predictor's device."""
         return item_images(item, self.name, self.image_size).to(self.device)[None]
@@ -188,6 +193,11 @@ class TrunkModelPredictor(ModelPredictor):
         kw["steps"] = int(getattr(model, "num_steps", 1))
         super().__init__(model, **kw)
         self.config = dict(self.config) | {"steps": self.steps}
+
+    @property
+    def sweepable(self) -> frozenset[str]:  # type: ignore[override]
+        """None: the model fixes its steps and ignores the solver and the prior scale."""
+        return frozenset()
 
     @torch.no_grad()
     def floor_parts(self, item: dict[str, Any], num_hypotheses: int,

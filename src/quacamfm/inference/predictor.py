@@ -125,6 +125,9 @@ class Predictor:
         can_record: whether ``predict(..., record=True)`` returns the states of the path.
         reads_files: whether it reads the original image files the item points at (``paths``,
             ``frame_keys``: matching, COLMAP), not only the item's crops.
+        sweepable: the sampling settings it honours as attributes (``steps``, ``solver``,
+            ``prior_scale``), which ``--sweep`` may set; a method without the swept setting is
+            evaluated once.
     """
 
     name: str = "predictor"
@@ -134,6 +137,8 @@ class Predictor:
     can_record: bool = False
     #: reads the original image files of the item, not only its crops
     reads_files: bool = False
+    #: sampling settings a sweep may set as attributes (none by default)
+    sweepable: frozenset[str] = frozenset()
 
     def __init__(self, device: str | torch.device = "cpu") -> None:
         self.device = torch.device(device)
