@@ -8,11 +8,12 @@ Reads ``A/<set>/metrics.json`` and ``B/<set>/metrics.json`` (written by
 ``benchmarks/generalisation.py``: the same test items and seeds for every method) and compares,
 on the items both have, the per-item mean rotation and translation-direction errors of the
 first hypothesis: medians, on how many items A is lower, and the two-sided Wilcoxon
-signed-rank p-value; and, where both runs recorded it (evaluations since `rra15_first` was
-added to the samples), the per-item RRA@15 (the share of the item's pairs within 15 degrees),
-the figure the tables average. A difference of a point or two in RRA@15 over 100 items is often
-within the item-to-item spread; this says whether it is. Runs evaluated differently (data, frames,
-steps, solver, dataset options) are refused, since their items would pair silently by index.
+signed-rank p-value; and, where both runs recorded them (evaluations since `rra15_first` and
+`rta15_first` were added to the samples), the per-item RRA@15 and RTA@15 (the share of the
+item's pairs within 15 degrees), the figures the tables average. A difference of a point or
+two in RRA@15 over 100 items is often within the item-to-item spread; this says whether it is.
+Runs evaluated differently (data, frames, steps, solver, dataset options) are refused, since
+their items would pair silently by index.
 
 ``--subsets apple,fox`` compares the real photo sets subset by subset instead: the RRA@15 of
 ``A/<set>_seed<k>`` against ``B/<set>_seed<k>`` for every seed k both have (the same random
@@ -85,10 +86,11 @@ def _check_alike(what: str, a: Path, b: Path, cfg_a: dict, cfg_b: dict,
 
 
 def _errors(run: Path, name: str, label: str | None = None
-            ) -> tuple[str, dict, dict[tuple[int, str], tuple[float, float, float | None]]]:
-    """``(method, config, {(index, sequence): (rotation, translation error, RRA@15)})`` of the
-    first hypothesis in ``run/<name>/metrics.json`` (the item's RRA@15 is None in results
-    written before eval recorded it)."""
+            ) -> tuple[str, dict, dict[tuple[int, str], tuple[float, float, float | None,
+                                                               float | None]]]:
+    """``(method, config, {(index, sequence): (rotation, translation error, RRA@15,
+    RTA@15)})`` of the first hypothesis in ``run/<name>/metrics.json`` (the item's RRA@15 and
+    RTA@15 are None in results written before eval recorded them)."""
     path = run / name / "metrics.json"
     if not path.is_file():
         raise FileNotFoundError(f"{path}: no results of set {name!r} for {run}")
@@ -96,21 +98,30 @@ def _errors(run: Path, name: str, label: str | None = None
     method = _method(path, d, label)
     return method, d["config"], {(s["index"], s["sequence"]): (s["mean_rot_err_deg_first"],
                                                                s["mean_trans_err_deg_first"],
-                                                               s.get("rra15_first"))
+                                                               s.get("rra15_first"),
+                                                               s.get("rta15_first"))
                                  for s in d["samples"] if s.get("method", method) == method}
 
 
-def _rra_line(name: str, keys: list, ea: dict, eb: dict) -> str | None:
-    """Per-item RRA@15 (percent of an item's pairs within 15 degrees) of A against B, when both
-    runs recorded it: means, items where A is higher / lower, Wilcoxon p."""
-    if any(ea[k][2] is None or eb[k][2] is None for k in keys):
-        return None
-    x = np.array([ea[k][2] for k in keys])
-    y = np.array([eb[k][2] for k in keys])
-    p = _wilcoxon_p(x, y)
-    return (f"- {name}: per-item RRA@15 (the item's pairs within 15 degrees), mean {x.mean():.1f}"
-            f" / {y.mean():.1f}, A higher on {(x > y).sum()} items and lower on {(x < y).sum()},"
-            f" Wilcoxon p = {p:.2g}")
+#: per-item threshold figures the samples may record: (tuple index, label, description)
+_ITEM_FIGURES = ((2, "RRA@15", "the item's pairs within 15 degrees in rotation"),
+                 (3, "RTA@15", "within 15 degrees in translation direction"))
+
+
+def _item_lines(name: str, keys: list, ea: dict, eb: dict) -> list[str]:
+    """Per-item RRA@15 and RTA@15 (percent of an item's pairs within 15 degrees) of A against
+    B, each where both runs recorded it: means, items where A is higher / lower, Wilcoxon p."""
+    lines = []
+    for j, label, what in _ITEM_FIGURES:
+        if any(ea[k][j] is None or eb[k][j] is None for k in keys):
+            continue
+        x = np.array([ea[k][j] for k in keys])
+        y = np.array([eb[k][j] for k in keys])
+        p = _wilcoxon_p(x, y)
+        lines.append(f"- {name}: per-item {label} ({what}), mean {x.mean():.1f} / "
+                     f"{y.mean():.1f}, A higher on {(x > y).sum()} items and lower on "
+                     f"{(x < y).sum()}, Wilcoxon p = {p:.2g}")
+    return lines
 
 
 def compare(a: Path, b: Path, sets: list[str], label_a: str | None = None,
@@ -132,9 +143,7 @@ def compare(a: Path, b: Path, sets: list[str], label_a: str | None = None,
             p = _wilcoxon_p(x, y)
             cells.append(f"{np.median(x):.1f} / {np.median(y):.1f} | {(x < y).sum()} | {p:.2g}")
         rows.append("| " + " | ".join(cells) + " |")
-        line = _rra_line(name, keys, ea, eb)
-        if line is not None:
-            notes.append(line)
+        notes.extend(_item_lines(name, keys, ea, eb))
     head = (f"A = {la}, B = {lb}: per-item mean errors of the first hypothesis (degrees), "
             "median A / median B, items where A is lower, Wilcoxon signed-rank p (two-sided).\n\n"
             "| set | items | rotation: medians | A lower | p | translation: medians | A lower "

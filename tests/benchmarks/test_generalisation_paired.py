@@ -112,7 +112,7 @@ def test_items_of_another_split_are_refused(paired, tmp_path):
         paired.compare(a, b, ["heldout"])
 
 
-def test_per_item_rra_line_when_both_runs_recorded_it(paired, tmp_path):
+def test_per_item_rra_and_rta_lines_when_both_runs_recorded_them(paired, tmp_path):
     a = _write_items(tmp_path / "a", [1.0, 2.0, 3.0, 4.0])
     b = _write_items(tmp_path / "b", [2.0, 3.0, 4.0, 5.0])
     assert "per-item RRA@15" not in paired.compare(a, b, ["heldout"])  # older results: no line
@@ -125,3 +125,14 @@ def test_per_item_rra_line_when_both_runs_recorded_it(paired, tmp_path):
     line = paired.compare(a, b, ["heldout"]).splitlines()[-1]
     assert line.startswith("- heldout: per-item RRA@15")
     assert "mean 80.0 / 50.0, A higher on 3 items and lower on 0" in line
+    assert "RTA@15" not in paired.compare(a, b, ["heldout"])  # only where both recorded it
+    for root, rta in ((a, [0.0, 10.0, 20.0, 30.0]), (b, [10.0, 10.0, 40.0, 50.0])):
+        path = root / "heldout" / "metrics.json"
+        d = json.loads(path.read_text())
+        for smp, v in zip(d["samples"], rta):
+            smp["rta15_first"] = v
+        path.write_text(json.dumps(d))
+    lines = paired.compare(a, b, ["heldout"]).splitlines()
+    assert lines[-2].startswith("- heldout: per-item RRA@15")
+    assert lines[-1].startswith("- heldout: per-item RTA@15")
+    assert "mean 15.0 / 27.5, A higher on 0 items and lower on 3" in lines[-1]
