@@ -5,6 +5,7 @@ the other renderer, RealEstate10K-format walk-throughs and real photos, one run 
         --method New=quacamfm:runs/v2_main \
         --method Old=quacamfm:src/quacamfm/assets/quacamfm_cpu.pt \
         [--proc data/synth_proc] [--v1 data/synth_v1] [--real /work/shared/data/real] \
+        [--heldout2 data/synth_proc_s1] \
         [--frames 10] [--draws 5] [--max-sequences 20] [--sets proc,heldout,re10k,v1,apple,fox]
 
 Every data set runs ``quacamfm eval`` once with all methods (the same test items and seeds for
@@ -14,7 +15,11 @@ random subsets of ``--frames`` photos (``--seed`` 0..draws-1: the subset and the
 averaged over the draws. They are a check, never used for training or tuning. Results:
 ``OUT/<set>/metrics.json`` (one eval each) and ``OUT/summary.md`` / ``OUT/summary.json`` (over
 every set folder in ``OUT``, also those of an earlier or parallel run into the same ``OUT``).
-A finished set is not run again. ``generalisation.py report DIR... --out OUT`` merges the
+A finished set is not run again. ``heldout2`` is a second, independent draw of the held-out
+style (``quacamfm synth data/synth_proc_s1 --preset proc --seed 1 --categories heldout_object
+--num-sequences 200``, ``docs/generalisation/fresh_heldout.md``); score it with
+``--max-sequences 200`` (all of it; the option applies to every synthetic set of the call).
+``generalisation.py report DIR... --out OUT`` merges the
 results of earlier runs (e.g. one per method) into one table.
 """
 
@@ -84,7 +89,7 @@ def report(dirs: list[Path], out: Path, frames: int) -> None:
     several) into ``out/summary.md`` / ``summary.json``."""
     summary: dict[str, dict] = {}
     methods: list[str] = []
-    order = ("proc", "heldout", "v21test", "v22test", "re10k", "v1", "apple", "fox")
+    order = ("proc", "heldout", "heldout2", "v21test", "v22test", "re10k", "v1", "apple", "fox")
     for d in dirs:
         for sub in sorted(p for p in d.iterdir() if (p / "metrics.json").is_file()):
             name, _, seed = sub.name.partition("_seed")
@@ -124,6 +129,8 @@ def main() -> None:
     ap.add_argument("--proc", default="data/synth_proc")
     ap.add_argument("--v1", default="data/synth_v1")
     ap.add_argument("--real", default="/work/shared/data/real")
+    ap.add_argument("--heldout2", default="data/synth_proc_s1",
+                    help="root of the second held-out draw (set heldout2)")
     ap.add_argument("--frames", type=int, default=10)
     ap.add_argument("--draws", type=int, default=5)
     ap.add_argument("--max-sequences", type=int, default=20)
@@ -135,6 +142,7 @@ def main() -> None:
     specs = {
         "proc": (f"synthetic:{args.proc}:seen", None),
         "heldout": (f"synthetic:{args.proc}:unseen", None),
+        "heldout2": (f"synthetic:{args.heldout2}:unseen", None),
         "re10k": (f"re10k:{Path(args.proc) / 're10k'}", None),
         "v1": (f"synthetic:{args.v1}:seen", None),
     }
