@@ -1008,3 +1008,63 @@ OMP_NUM_THREADS=2 quacamfm eval --method Old=$old --data $H --frames 10 --max-se
     echo
   done
 } > docs/generalisation/prior_scale/paired_items.md
+# 24. a second draw of the held-out style (docs/generalisation/fresh_heldout.md, rules fixed
+#     before any result): 200 new sequences, every v2.2 run and the embedded model at S = 0 and
+#     1 (two streams side by side, one thread each, from a snapshot of src), TM12 of Deep24k
+quacamfm synth data/synth_proc_s1 --preset proc --seed 1 --workers 2 \
+  --categories heldout_object --num-sequences 200
+H2=synthetic:data/synth_proc_s1:unseen
+fresh() {
+  local x
+  for x in "$@"; do
+    OMP_NUM_THREADS=1 quacamfm eval --method "${x%%:*}=${x#*:}" --data $H2 --frames 10 \
+      --max-sequences 200 --sweep prior_scale=0,1 --protocol posediffusion --no-plots \
+      --out out/fresh/${x%%:*}/heldout2
+  done
+}
+fresh Old:$old Deep24k:quacamfm:runs/v22_arc_mirror24k_deep \
+  Deep24kSeed1:quacamfm:runs/v22_arc_mirror24k_deep_seed1 \
+  Deep8L24k:quacamfm:runs/v22_arc_mirror24k_deep8 \
+  Deep8L24kSeed1:quacamfm:runs/v22_arc_mirror24k_deep8_seed1 &
+fresh MirrorArc24k:quacamfm:runs/v22_arc_mirror24k \
+  MirrorArc24kSeed1:quacamfm:runs/v22_arc_mirror24k_seed1 \
+  MirrorArc48k:quacamfm:runs/v22_arc_mirror48k &
+wait
+r=quacamfm:runs/v22_arc_mirror24k_deep
+OMP_NUM_THREADS=1 quacamfm eval "--method=TM12Deep24k=consensus:ensemble:$r+mirrored:$r" \
+  --data $H2 --frames 10 --max-sequences 200 --protocol posediffusion --no-plots \
+  --hypotheses 12 --out out/fresh/TM12Deep24k/heldout2
+D=docs/generalisation/fresh_heldout
+mkdir -p $D
+sweep_pair() {  # RUN_FOLDER LABEL: S = 0 against S = 1 of one sweep
+  python $P out/fresh/$1 out/fresh/$1 --sets heldout2 --label-a "$2 [prior_scale=0.0]" \
+    --label-b "$2 [prior_scale=1.0]"
+}
+run_pair() {  # A B: A against B at S = 1
+  python $P out/fresh/$1 out/fresh/$2 --sets heldout2 --label-a "$1 [prior_scale=1.0]" \
+    --label-b "$2 [prior_scale=1.0]"
+}
+{
+  echo "## Rules 1 and 2: S = 0 against S = 1"
+  for x in Deep24k Deep24kSeed1 Deep8L24k Deep8L24kSeed1 Old MirrorArc24k MirrorArc24kSeed1 \
+    MirrorArc48k; do echo; echo "### $x"; sweep_pair $x $x; done
+  echo; echo "## Rule 3: each deeper run against the 4-layer run of its seed, S = 1"
+  for pr in Deep24k:MirrorArc24k Deep8L24k:MirrorArc24k Deep24kSeed1:MirrorArc24kSeed1 \
+    Deep8L24kSeed1:MirrorArc24kSeed1; do
+    echo; echo "### ${pr%%:*} against ${pr#*:}"; run_pair ${pr%%:*} ${pr#*:}
+  done
+  echo; echo "## Reported: MirrorArc48k against MirrorArc24k, every run against the embedded model"
+  for pr in MirrorArc48k:MirrorArc24k Deep24k:Old Deep24kSeed1:Old Deep8L24k:Old \
+    Deep8L24kSeed1:Old MirrorArc24k:Old MirrorArc24kSeed1:Old MirrorArc48k:Old; do
+    echo; echo "### ${pr%%:*} against ${pr#*:}"; run_pair ${pr%%:*} ${pr#*:}
+  done
+  echo; echo "## Reported: TM12Deep24k against Deep24k's first hypothesis at S = 1 and at S = 0"
+  for s in 1.0 0.0; do
+    echo; python $P out/fresh/TM12Deep24k out/fresh/Deep24k --sets heldout2 \
+      --label-b "Deep24k [prior_scale=$s]" --any-hypotheses
+  done
+} > $D/paired.md
+for x in Old Deep24k Deep24kSeed1 Deep8L24k Deep8L24kSeed1 MirrorArc24k MirrorArc24kSeed1 \
+  MirrorArc48k TM12Deep24k; do
+  cp out/fresh/$x/heldout2/tables.md $D/heldout2_$x.md
+done
