@@ -112,26 +112,27 @@ def test_items_of_another_split_are_refused(paired, tmp_path):
         paired.compare(a, b, ["heldout"])
 
 
+def _record(root: Path, field: str, values: list[float]) -> None:
+    """Give the samples of ``root/heldout/metrics.json`` a per-item figure ``field``."""
+    path = root / "heldout" / "metrics.json"
+    d = json.loads(path.read_text())
+    for smp, v in zip(d["samples"], values):
+        smp[field] = v
+    path.write_text(json.dumps(d))
+
+
 def test_per_item_rra_and_rta_lines_when_both_runs_recorded_them(paired, tmp_path):
     a = _write_items(tmp_path / "a", [1.0, 2.0, 3.0, 4.0])
     b = _write_items(tmp_path / "b", [2.0, 3.0, 4.0, 5.0])
     assert "per-item RRA@15" not in paired.compare(a, b, ["heldout"])  # older results: no line
-    for root, rra in ((a, [100.0, 50.0, 80.0, 90.0]), (b, [50.0, 50.0, 40.0, 60.0])):
-        path = root / "heldout" / "metrics.json"
-        d = json.loads(path.read_text())
-        for smp, v in zip(d["samples"], rra):
-            smp["rra15_first"] = v
-        path.write_text(json.dumps(d))
+    _record(a, "rra15_first", [100.0, 50.0, 80.0, 90.0])
+    _record(b, "rra15_first", [50.0, 50.0, 40.0, 60.0])
     line = paired.compare(a, b, ["heldout"]).splitlines()[-1]
     assert line.startswith("- heldout: per-item RRA@15")
     assert "mean 80.0 / 50.0, A higher on 3 items and lower on 0" in line
     assert "RTA@15" not in paired.compare(a, b, ["heldout"])  # only where both recorded it
-    for root, rta in ((a, [0.0, 10.0, 20.0, 30.0]), (b, [10.0, 10.0, 40.0, 50.0])):
-        path = root / "heldout" / "metrics.json"
-        d = json.loads(path.read_text())
-        for smp, v in zip(d["samples"], rta):
-            smp["rta15_first"] = v
-        path.write_text(json.dumps(d))
+    _record(a, "rta15_first", [0.0, 10.0, 20.0, 30.0])
+    _record(b, "rta15_first", [10.0, 10.0, 40.0, 50.0])
     lines = paired.compare(a, b, ["heldout"]).splitlines()
     assert lines[-2].startswith("- heldout: per-item RRA@15")
     assert lines[-1].startswith("- heldout: per-item RTA@15")
