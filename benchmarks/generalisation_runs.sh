@@ -1068,3 +1068,23 @@ for x in Old Deep24k Deep24kSeed1 Deep8L24k Deep8L24kSeed1 MirrorArc24k MirrorAr
   MirrorArc48k TM12Deep24k; do
   cp out/fresh/$x/heldout2/tables.md $D/heldout2_$x.md
 done
+# the paper's claims on the new draw (fresh_heldout.md, added after the rules above; its rule
+# fixed before this evaluation): claims_v22.md's four runs, the flows at S = 0 and 1
+OMP_NUM_THREADS=1 quacamfm eval --method QuacamFM=quacamfm:runs/c22_quacamfm \
+  --method QuacamFM-lerp=quacamfm-lerp:runs/c22_lerp --method Diffusion=diffusion:runs/c22_diffusion \
+  --method PoseReg=posereg:runs/c22_posereg --data $H2 --frames 10 --max-sequences 200 \
+  --sweep prior_scale=0,1 --protocol posediffusion --no-plots --out out/fresh/Claims22/heldout2
+cp out/fresh/Claims22/heldout2/tables.md $D/heldout2_Claims22.md
+{
+  echo "## The paper's claims on the new draw (claims_v22.md's runs), item by item"
+  for pr in "QuacamFM [prior_scale=1.0]|QuacamFM-lerp [prior_scale=1.0]" \
+    "QuacamFM [prior_scale=1.0]|Diffusion" \
+    "QuacamFM [prior_scale=0.0]|QuacamFM-lerp [prior_scale=0.0]" \
+    "QuacamFM [prior_scale=0.0]|Diffusion" "PoseReg|QuacamFM [prior_scale=1.0]" \
+    "PoseReg|QuacamFM [prior_scale=0.0]" "QuacamFM [prior_scale=0.0]|QuacamFM [prior_scale=1.0]" \
+    "QuacamFM-lerp [prior_scale=0.0]|QuacamFM-lerp [prior_scale=1.0]"; do
+    echo; echo "### ${pr%%|*} against ${pr#*|}"
+    python $P out/fresh/Claims22 out/fresh/Claims22 --sets heldout2 --label-a "${pr%%|*}" \
+      --label-b "${pr#*|}"
+  done
+} > $D/paired_claims.md
