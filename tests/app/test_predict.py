@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import os
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -264,18 +265,29 @@ def test_cli_predict(folder, ckpt, tmp_path, capsys):
     assert rc == 0
     assert json.loads((out / "prediction.json").read_text())["prior_scale"] == 1.0
     # --prior-scale 0 with K = 2: both hypotheses start at the identity, so they coincide
-    # and the per-camera spread is ~0 (it is large for this untrained model at scale 1)
-    spread = {}
+    # and the per-camera spread is ~0 (it is large for this untrained model at scale 1); the
+    # user is warned and cameras.json says that this spread is no uncertainty
+    spread, facts = {}, {}
     for scale in ("0", "1"):
         o = tmp_path / f"scale{scale}"
-        assert main(["predict", str(folder), "--out", str(o), "--checkpoint", str(ckpt),
-                     "--method", "quacamfm", "--steps", "2", "--hypotheses", "2",
-                     "--prior-scale", scale, "--no-progress"]) == 0
+        args = ["predict", str(folder), "--out", str(o), "--checkpoint", str(ckpt), "--method",
+                "quacamfm", "--steps", "2", "--hypotheses", "2", "--prior-scale", scale,
+                "--no-progress"]
+        if scale == "0":
+            with pytest.warns(UserWarning, match="--prior-scale 0 with 2 hypotheses"):
+                assert main(args) == 0
+        else:
+            with warnings.catch_warnings():
+                warnings.filterwarnings("error", message="--prior-scale")
+                assert main(args) == 0
         assert json.loads((o / "prediction.json").read_text())["prior_scale"] == float(scale)
-        cams = json.loads((o / "cameras.json").read_text())["cameras"]
-        spread[scale] = max(c["uncertainty_deg"] for c in cams)
+        js = json.loads((o / "cameras.json").read_text())
+        spread[scale] = max(c["uncertainty_deg"] for c in js["cameras"])
+        facts[scale] = js["prediction"]["uncertainty_deg"]
     capsys.readouterr()
     assert spread["0"] < 0.5 < 5 < spread["1"]
+    assert "this spread is no uncertainty" in facts["0"]
+    assert "no uncertainty" not in facts["1"]
     assert "prior draws scaled by 0" in (tmp_path / "scale0" / "viewer.html").read_text()
     assert "prior draws scaled" not in (tmp_path / "scale1" / "viewer.html").read_text()
     assert "PoseDiffusion/VGGT protocol" in text and "viewer.html" in text

@@ -55,6 +55,17 @@ def test_sfm_method_poses_every_camera_by_geometry(scene):
     assert np.asarray(p.extra["focal_px"]).shape == (5, 2)
 
 
+def test_flow_at_prior_scale_zero_is_drawn_once(scene):
+    """At prior scale 0 the flow's draws coincide, so the prior is one draw (no spread that
+    would read as certainty); at any other scale it is the consensus of flow_k."""
+    _, ckpt, _ = scene
+    assert build_predictor(f"quacamfm-sfm:{ckpt},flow_k=4").flow_k == 4
+    assert build_predictor(f"quacamfm-sfm:{ckpt},flow_k=4", prior_scale=0.5).flow_k == 4
+    zero = build_predictor(f"quacamfm-sfm:{ckpt},flow_k=4", prior_scale=0.0)
+    assert zero.flow_k == 1 and zero.config["flow_k"] == 1
+    assert zero.config["flow"]["prior_scale"] == 0.0
+
+
 def test_predict_exports_provenance_and_marks_a_flow_camera(scene, tmp_path):
     folder, ckpt, _ = scene
     photos = tmp_path / "photos"

@@ -293,6 +293,12 @@ def predict_folder(
     except ValueError as e:
         raise ValueError(f"--prior-scale: {e}") from None
     k = int(hypotheses)
+    if prior_scale == 0.0 and k > 1:
+        warnings.warn(f"--prior-scale 0 with {k} hypotheses: every flow hypothesis starts at the "
+                      "identity, so one flow model's hypotheses coincide; their spread "
+                      "(uncertainty_deg) then measures no uncertainty and their consensus is "
+                      "one draw. Use -K 1 at scale 0, or a scale above 0 for K > 1",
+                      stacklevel=2)
     probe = PhotoFolder(photos, image_size=1, max_side=max_side, focal_guess=focal_guess)
     ck = Path(checkpoint) if checkpoint is not None else default_checkpoint()
     inputs = [probe.folder, probe.gt_source, photos, ck]
@@ -333,7 +339,7 @@ def predict_folder(
     bar.set_postfix_str("export")
     label = _folder_label(items.folder.folder)
     notes = _notes(runs, named, photos_, label, k, steps, solver, score, prior_scale)
-    facts = _prediction_facts(main, named.names, k, items.first, focal_guess)
+    facts = _prediction_facts(main, named.names, k, items.first, focal_guess, prior_scale)
     paths = [p for p, ok in zip(photos_.paths, main.posed.tolist()) if ok]
     with staged_output(out, owned or ()) as tmp:
         files = [exports.write_cameras_json(tmp, named, facts)]
@@ -473,9 +479,14 @@ def _facts(pred: Prediction) -> dict[str, Any]:
 
 
 def _prediction_facts(main: MethodRun, names: list[str], k: int, item: dict,
-                      focal_guess: float) -> dict[str, Any]:
+                      focal_guess: float, prior_scale: float = 1.0) -> dict[str, Any]:
     """The ``prediction`` entry of cameras.json: how the cameras were made."""
     learned = main.checkpoint is not None
+    spread = ("per-camera spread: mean geodesic angle of the camera's relative rotations in the "
+              "other hypotheses around the medoid's (degrees)")
+    if prior_scale == 0.0:
+        spread += ("; at prior scale 0 one flow model's hypotheses start alike and coincide, so "
+                   "this spread is no uncertainty")
     return {
         "method": main.label, "spec": main.spec, "checkpoint": main.checkpoint,
         "hypotheses": k,
@@ -490,10 +501,8 @@ def _prediction_facts(main: MethodRun, names: list[str], k: int, item: dict,
                           f"focal guess {focal_guess} x max(H, W), principal point at the "
                           "centre") + ") mapped back to the original photo size")
         if learned else "the intrinsics the photos were read with (see focal_guessed)",
-        "uncertainty_deg": ("per-camera spread: mean geodesic angle of the camera's relative "
-                            "rotations in the other hypotheses around the medoid's (degrees)")
-        if main.spread_deg is not None else ("absent (K = 1)" if k == 1 else
-                                             "absent: the method's K answers are copies"),
+        "uncertainty_deg": spread if main.spread_deg is not None else (
+            "absent (K = 1)" if k == 1 else "absent: the method's K answers are copies"),
     }
 
 

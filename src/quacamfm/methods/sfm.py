@@ -37,7 +37,9 @@ DEFAULT_FLOW_K = 8
 
 class SfmPredictor(Predictor):
     """Geometry with the flow's consensus as prior (module docstring). Deterministic given the
-    generator: the K hypotheses are K copies of the one reconstruction."""
+    generator: the K hypotheses are K copies of the one reconstruction. A flow sampled at prior
+    scale 0 is asked for one draw instead of ``flow_k`` (its draws would coincide, and their
+    spread would read as certainty)."""
 
     needs_images = True
     reads_files = True
@@ -45,6 +47,8 @@ class SfmPredictor(Predictor):
     def __init__(self, flow: Predictor, matcher: str | None = None, flow_k: int = DEFAULT_FLOW_K,
                  options: SfmOptions | None = None, name: str = "quacamfm-sfm") -> None:
         super().__init__(flow.device)
+        if "prior_scale" in flow.sweepable and getattr(flow, "prior_scale", 1.0) == 0.0:
+            flow_k = 1  # at prior scale 0 the flow's draws coincide: one is their consensus
         self.flow = ConsensusPredictor(flow) if flow_k > 1 else flow
         self.inner = flow
         self.image_size = flow.image_size
