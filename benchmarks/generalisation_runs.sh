@@ -1088,3 +1088,87 @@ cp out/fresh/Claims22/heldout2/tables.md $D/heldout2_Claims22.md
       --label-b "${pr#*|}"
   done
 } > $D/paired_claims.md
+# 25. six layers at a third seed with its own 4-layer control (docs/generalisation/depth_seed2.md,
+#     the check fixed before either run started), one thread each, side by side, from a
+#     snapshot of src; then each run's evaluations (the second held-out draw and the first at
+#     S = 0 and 1, the first draw through generalisation.py, 20 real subsets, v2.2 test)
+OMP_NUM_THREADS=1 quacamfm train $M24 --steps 24000 --set model.num_layers=6 --seed 2 \
+  --out runs/v22_arc_mirror24k_deep_seed2 &
+OMP_NUM_THREADS=1 quacamfm train $M24 --steps 24000 --seed 2 --out runs/v22_arc_mirror24k_seed2 &
+wait
+ev2() {
+  local label=$1 run=$2 s
+  fresh $label:$run
+  OMP_NUM_THREADS=1 quacamfm eval --method "$label=$run" --data $H --frames 10 \
+    --max-sequences 100 --sweep prior_scale=0,1 --protocol posediffusion --no-plots \
+    --out out/prior_scale_items/$label/heldout
+  evm $label $run
+}
+ev2 Deep24kSeed2 quacamfm:runs/v22_arc_mirror24k_deep_seed2 &
+ev2 MirrorArc24kSeed2 quacamfm:runs/v22_arc_mirror24k_seed2 &
+wait
+D=docs/generalisation/depth_seed2
+mkdir -p $D
+{
+  echo "## The check: Deep24kSeed2 against MirrorArc24kSeed2, second draw, S = 1"
+  run_pair Deep24kSeed2 MirrorArc24kSeed2
+  echo; echo "## First draw, S = 1"
+  python $P out/prior_scale_items/Deep24kSeed2 out/prior_scale_items/MirrorArc24kSeed2 \
+    --sets heldout --label-a "Deep24kSeed2 [prior_scale=1.0]" \
+    --label-b "MirrorArc24kSeed2 [prior_scale=1.0]"
+  for x in Deep24kSeed2 MirrorArc24kSeed2; do
+    echo; echo "## $x: S = 0 against S = 1, second draw"; sweep_pair $x $x
+    echo; echo "## $x: S = 0 against S = 1, first draw"
+    python $P out/prior_scale_items/$x out/prior_scale_items/$x --sets heldout \
+      --label-a "$x [prior_scale=0.0]" --label-b "$x [prior_scale=1.0]"
+    echo; echo "## $x against the embedded model, second draw, S = 1"; run_pair $x Old
+  done
+  echo; echo "## Real photos, 20 subsets: Deep24kSeed2 against MirrorArc24kSeed2, and each against the embedded model"
+  python $P out/gen_x20/Deep24kSeed2 out/gen_x20/MirrorArc24kSeed2 --subsets apple,fox
+  for x in Deep24kSeed2 MirrorArc24kSeed2; do python $P out/gen_x20/$x out/gen_x20/Old --subsets apple,fox; done
+  echo; echo "## v2.2 test split, S = 1"
+  python $P out/gen_x/Deep24kSeed2 out/gen_x/MirrorArc24kSeed2 --sets v22test
+} > $D/paired.md
+for x in Deep24kSeed2 MirrorArc24kSeed2; do
+  cp out/fresh/$x/heldout2/tables.md $D/heldout2_$x.md
+  cp out/prior_scale_items/$x/heldout/tables.md $D/heldout_$x.md
+done
+PYTHONPATH=src python benchmarks/generalisation.py report out/gen_x/Deep24kSeed2 \
+  out/gen_x/MirrorArc24kSeed2 --out $D/synthetic
+PYTHONPATH=src python benchmarks/generalisation.py report out/gen_x20/Deep24kSeed2 \
+  out/gen_x20/MirrorArc24kSeed2 out/gen_x20/Old --out $D/draws20
+# 26. TM at smaller prior scales (docs/generalisation/prior_scale_k.md, rule fixed before any
+#     result): selection on the first held-out draw, the test on the second
+tmk() {  # DATA MAXSEQ OUTROOT "SCALES" "LABEL:RUN ..."
+  local x s label r
+  for x in $5; do
+    label=${x%%:*}; r=quacamfm:runs/${x#*:}
+    for s in $4; do
+      OMP_NUM_THREADS=1 quacamfm eval "--method=TM$label=consensus:ensemble:$r+mirrored:$r" \
+        --data $1 --frames 10 --max-sequences $2 --protocol posediffusion --no-plots \
+        --hypotheses 6 --prior-scale $s --out $3/TM$label/s$s
+    done
+  done
+}
+TMK="Deep24k:v22_arc_mirror24k_deep Deep24kSeed1:v22_arc_mirror24k_deep_seed1"
+tmk $H 100 out/tmk1 "0 0.25 0.5 1" "$TMK"
+tmk $H2 200 out/tmk2 "0.25 1" "$TMK"
+D=docs/generalisation/prior_scale_k
+mkdir -p $D
+for x in Deep24k Deep24kSeed1; do
+  for s in 0 0.25 0.5 1; do cp out/tmk1/TM$x/s$s/tables.md $D/first_TM${x}_s$s.md; done
+  for s in 0.25 1; do
+    cp out/tmk2/TM$x/s$s/tables.md $D/second_TM${x}_s$s.md
+    mkdir -p out/tmk2/TM${x}_S$s; ln -sfn ../TM$x/s$s out/tmk2/TM${x}_S$s/heldout2
+  done
+done
+{
+  for x in Deep24k Deep24kSeed1; do
+    echo "## TM$x: S = 0.25 against S = 1 (the test)"
+    python $P out/tmk2/TM${x}_S0.25 out/tmk2/TM${x}_S1 --sets heldout2
+    echo; echo "## TM$x at S = 0.25 against $x's single draw at S = 0"
+    python $P out/tmk2/TM${x}_S0.25 out/fresh/$x --sets heldout2 \
+      --label-b "$x [prior_scale=0.0]" --any-hypotheses
+    echo
+  done
+} > $D/paired.md
