@@ -1172,3 +1172,9 @@ done
     echo
   done
 } > $D/paired.md
+for x in Deep24k Deep24kSeed1; do
+  echo "## TM$x at S = 1 against $x's single draw at S = 0"
+  python $P out/tmk2/TM${x}_S1 out/fresh/$x --sets heldout2 --label-b "$x [prior_scale=0.0]" \
+    --any-hypotheses
+  echo
+done >> $D/paired.md
