@@ -298,27 +298,45 @@ def test_prior_scale_sweep_coinciding_hypotheses_and_cli(synth, tiny_run, tmp_pa
 
 def test_sweeps_apply_to_the_methods_that_honour_the_setting(tiny_run, tmp_path):
     """A sweep expands only the methods whose ``sweepable`` names the setting: the trunk
-    baselines (steps fixed by the model) and wrappers are evaluated once, not relabelled
-    copies of one result; a backbone sweep keeps the trunk baselines once."""
+    baselines (steps fixed by the model) are evaluated once, not as relabelled copies of one
+    result; wrappers pass the setting on to the flows inside them; a backbone sweep keeps the
+    trunk baselines and wrappers once."""
     diff = untrained_run(tmp_path / "diffusion", method="diffusion")
     reg = untrained_run(tmp_path / "posereg", method="posereg")
     flow = build_predictor(f"quacamfm:{tiny_run}")
-    assert flow.sweepable == {"steps", "solver", "prior_scale"}
+    assert flow.sweepable == {"steps", "solver", "prior_scale", "backbone"}
     lerp = untrained_run(tmp_path / "lerp", rotation_path="lerp")
     assert build_predictor(f"quacamfm-lerp:{lerp}").sweepable == flow.sweepable
     assert build_predictor(f"diffusion:{diff}").sweepable == frozenset()
     assert build_predictor("oracle").sweepable == frozenset()
-    methods = [f"quacamfm:{tiny_run}", f"diffusion:{diff}", f"posereg:{reg}",
-               f"consensus:quacamfm:{tiny_run}", "oracle"]
-    for sweep, labels in (("steps=2,4", ("steps=2", "steps=4")),
-                          ("solver=euler,heun", ("solver=euler", "solver=heun")),
-                          ("prior_scale=0,1", ("prior_scale=0.0", "prior_scale=1.0"))):
-        names = [p.name for p in expand_sweep(methods, sweep)]
+    tm = f"consensus:ensemble:quacamfm:{tiny_run}+mirrored:quacamfm:{tiny_run}"
+    assert build_predictor(tm).sweepable == {"steps", "solver", "prior_scale"}
+    assert build_predictor(f"ensemble:quacamfm:{tiny_run}+diffusion:{diff}").sweepable == set()
+    methods = [f"quacamfm:{tiny_run}", f"diffusion:{diff}", f"posereg:{reg}", "oracle", tm]
+    for sweep, key, values, labels in (
+            ("steps=2,4", "steps", (2, 4), ("steps=2", "steps=4")),
+            ("solver=euler,heun", "solver", ("euler", "heun"), ("solver=euler", "solver=heun")),
+            ("prior_scale=0,1", "prior_scale", (0.0, 1.0),
+             ("prior_scale=0.0", "prior_scale=1.0"))):
+        preds = expand_sweep(methods, sweep)
+        names = [p.name for p in preds]
         assert names[:2] == [f"quacamfm:tiny [{lab}]" for lab in labels]
-        assert names[2:] == ["diffusion:diffusion", "posereg:posereg",
-                             "consensus:tiny", "oracle"]
-    swept = expand_sweep([f"diffusion:{diff}", "oracle"], f"backbone={tiny_run}")
-    assert [p.name for p in swept] == ["diffusion:diffusion", "oracle",
+        assert names[2:5] == ["diffusion:diffusion", "posereg:posereg", "oracle"]
+        tm_name = build_predictor(tm).name
+        assert names[5:] == [f"{tm_name} [{lab}]" for lab in labels]
+        for p, v in zip(preds[5:], values):  # every flow inside the wrapper has the setting
+            members = p.inner.members
+            assert [getattr(members[0], key), getattr(members[1].inner, key)] == [v, v]
+            assert p.config["inner"]["members"][0][key] == v
+        assert [getattr(p, key) for p in preds[:2]] == list(values)
+    base = build_predictor(tm)
+    swept = base.with_setting("prior_scale", 0.5)
+    assert base.inner.members[0].prior_scale == 1.0  # the original is left as it was
+    assert swept.inner.members[0].model is base.inner.members[0].model  # weights shared
+    with pytest.raises(ValueError, match="has no setting 'steps'"):
+        build_predictor("oracle").with_setting("steps", 3)
+    swept = expand_sweep([f"diffusion:{diff}", "oracle", tm], f"backbone={tiny_run}")
+    assert [p.name for p in swept] == ["diffusion:diffusion", "oracle", base.name,
                                        f"quacamfm [backbone={tiny_run.name}]"]
 
 

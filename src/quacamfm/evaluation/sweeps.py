@@ -6,15 +6,15 @@
 backbones). Each setting becomes one method row labelled ``"<method> [key=value]"``; methods
 that do not honour the swept setting (not in their
 :attr:`~quacamfm.inference.predictor.Predictor.sweepable`: ``oracle``, ``random``, the trunk
-baselines PoseReg and Diffusion, whose steps are fixed, the non-flow models for ``prior_scale``,
-and wrappers such as ``consensus:``) are evaluated once, as are the methods other than the flow
-models in a ``backbone`` sweep. Frame-count sweeps are ``--frames 3:20`` (see
-:func:`run_eval`).
+baselines PoseReg and Diffusion, whose steps are fixed, the non-flow models for
+``prior_scale``) are evaluated once. Wrappers (``consensus:``, ``mirrored:``, ``ensemble:``)
+pass the setting on to the flows inside them. A ``backbone`` sweep replaces the plain flow
+models by the listed checkpoints and keeps every other method once. Frame-count sweeps are
+``--frames 3:20`` (see :func:`run_eval`).
 """
 
 from __future__ import annotations
 
-import copy
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -81,9 +81,9 @@ def expand_sweep(
     key, values = parse_sweep(sweep) if isinstance(sweep, str) else (sweep[0], list(sweep[1]))
     out: list[Predictor] = []
     if key == "backbone":
-        for m in methods:  # the methods other than the flow models still appear once
+        for m in methods:  # the methods other than the plain flow models still appear once
             p = build_predictor(m, **options)
-            if "prior_scale" not in p.sweepable:
+            if "backbone" not in p.sweepable:
                 out.append(p)
         for v in values:
             p = build_predictor(f"quacamfm:{v}", **options)
@@ -97,10 +97,8 @@ def expand_sweep(
             out.append(base)
             continue
         for v in values:
-            p = copy.copy(base)  # shares the model weights
-            setattr(p, key, v)
+            p = base.with_setting(key, v)  # shares the model weights
             p.name = f"{base.name} [{key}={v}]"
-            p.config = dict(base.config) | {key: v}
             out.append(p)
     return out
 

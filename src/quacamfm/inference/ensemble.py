@@ -14,6 +14,7 @@ is reproducible from its seed and members never share a stream.
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Sequence
 from typing import Any
 
@@ -57,6 +58,20 @@ class EnsemblePredictor(Predictor):
         self.can_record = False
         self.reads_files = any(p.reads_files for p in members)
         self.config = {"method": self.method, "members": [dict(p.config) for p in members]}
+
+    @property
+    def sweepable(self) -> frozenset[str]:  # type: ignore[override]
+        """The settings every member honours (a backbone sweep replaces plain flow models)."""
+        return frozenset.intersection(*(m.sweepable for m in self.members)) - {"backbone"}
+
+    def with_setting(self, key: str, value: Any) -> Predictor:
+        """A copy whose members all have ``key`` set (:meth:`Predictor.with_setting`)."""
+        if key not in self.sweepable:
+            return super().with_setting(key, value)  # names what it honours
+        p = copy.copy(self)
+        p.members = [m.with_setting(key, value) for m in self.members]
+        p.config = dict(self.config) | {"members": [dict(m.config) for m in p.members]}
+        return p
 
     def predict(
         self, item: dict[str, Any], num_hypotheses: int, generator: torch.Generator,

@@ -19,6 +19,7 @@ fills ``Prediction.R_traj`` / ``t_traj`` with the states of the whole path (for 
 
 from __future__ import annotations
 
+import copy
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -125,9 +126,10 @@ class Predictor:
         can_record: whether ``predict(..., record=True)`` returns the states of the path.
         reads_files: whether it reads the original image files the item points at (``paths``,
             ``frame_keys``: matching, COLMAP), not only the item's crops.
-        sweepable: the sampling settings it honours as attributes (``steps``, ``solver``,
-            ``prior_scale``), which ``--sweep`` may set; a method without the swept setting is
-            evaluated once.
+        sweepable: the settings :meth:`with_setting` can change (``steps``, ``solver``,
+            ``prior_scale``; ``backbone`` for a flow model that a list of checkpoints may
+            replace), which ``--sweep`` varies; a method without the swept setting is evaluated
+            once.
     """
 
     name: str = "predictor"
@@ -150,6 +152,17 @@ class Predictor:
     ) -> Prediction:
         """K hypotheses for the item; ``record=True`` needs :attr:`can_record`."""
         raise NotImplementedError
+
+    def with_setting(self, key: str, value: Any) -> Predictor:
+        """A copy of this predictor (sharing its model weights) with setting ``key`` set to
+        ``value`` and recorded in its config; ``ValueError`` if it does not honour ``key``."""
+        if key not in self.sweepable or key == "backbone":
+            raise ValueError(f"method {self.name!r} has no setting {key!r} to vary (it honours "
+                             f"{sorted(self.sweepable - {'backbone'})})")
+        p = copy.copy(self)
+        setattr(p, key, value)
+        p.config = dict(self.config) | {key: value}
+        return p
 
     def check_record(self, record: bool) -> None:
         """Refuse ``record=True`` for a predictor that cannot record (names the method)."""

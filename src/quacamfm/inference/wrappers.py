@@ -9,6 +9,7 @@ record the path are the inner method's.
 
 from __future__ import annotations
 
+import copy
 from typing import Any
 
 import torch
@@ -35,6 +36,20 @@ class WrappingPredictor(Predictor):
         self.can_record = inner.can_record
         self.reads_files = inner.reads_files
         self.config = {"method": self.method, "inner": dict(inner.config)}
+
+    @property
+    def sweepable(self) -> frozenset[str]:  # type: ignore[override]
+        """The inner predictor's settings (a backbone sweep replaces plain flow models only)."""
+        return self.inner.sweepable - {"backbone"}
+
+    def with_setting(self, key: str, value: Any) -> Predictor:
+        """A copy whose inner predictor has ``key`` set (:meth:`Predictor.with_setting`)."""
+        if key not in self.sweepable:
+            return super().with_setting(key, value)  # names what it honours
+        p = copy.copy(self)
+        p.inner = self.inner.with_setting(key, value)
+        p.config = dict(self.config) | {"inner": dict(p.inner.config)}
+        return p
 
     def prepare(self, item: dict[str, Any]) -> dict[str, Any]:
         """The item the inner predictor sees (the item itself unless a subclass changes it)."""
