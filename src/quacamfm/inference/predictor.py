@@ -126,10 +126,10 @@ class Predictor:
         can_record: whether ``predict(..., record=True)`` returns the states of the path.
         reads_files: whether it reads the original image files the item points at (``paths``,
             ``frame_keys``: matching, COLMAP), not only the item's crops.
-        sweepable: the settings :meth:`with_setting` can change (``steps``, ``solver``,
-            ``prior_scale``; ``backbone`` for a flow model that a list of checkpoints may
-            replace), which ``--sweep`` varies; a method without the swept setting is evaluated
-            once.
+        sweepable: the settings ``--sweep`` may vary: those :meth:`with_setting` changes
+            (``steps``, ``solver``, ``prior_scale``), and ``backbone`` for a plain flow model,
+            which a list of checkpoints may replace; a method without the swept setting is
+            evaluated once.
     """
 
     name: str = "predictor"
@@ -139,7 +139,7 @@ class Predictor:
     can_record: bool = False
     #: reads the original image files of the item, not only its crops
     reads_files: bool = False
-    #: sampling settings a sweep may set as attributes (none by default)
+    #: settings a sweep may vary (none by default)
     sweepable: frozenset[str] = frozenset()
 
     def __init__(self, device: str | torch.device = "cpu") -> None:
