@@ -304,7 +304,7 @@ def test_sweeps_apply_to_the_methods_that_honour_the_setting(tiny_run, tmp_path)
     diff = untrained_run(tmp_path / "diffusion", method="diffusion")
     reg = untrained_run(tmp_path / "posereg", method="posereg")
     flow = build_predictor(f"quacamfm:{tiny_run}")
-    assert flow.sweepable == {"steps", "solver", "prior_scale", "backbone"}
+    assert flow.sweepable == {"steps", "solver", "prior_scale"}
     lerp = untrained_run(tmp_path / "lerp", rotation_path="lerp")
     assert build_predictor(f"quacamfm-lerp:{lerp}").sweepable == flow.sweepable
     assert build_predictor(f"diffusion:{diff}").sweepable == frozenset()

@@ -83,7 +83,7 @@ def expand_sweep(
     if key == "backbone":
         for m in methods:  # the methods other than the plain flow models still appear once
             p = build_predictor(m, **options)
-            if "backbone" not in p.sweepable:
+            if not getattr(p, "has_prior_scale", False):  # a flow model's declared capability
                 out.append(p)
         for v in values:
             p = build_predictor(f"quacamfm:{v}", **options)

@@ -61,8 +61,8 @@ class EnsemblePredictor(Predictor):
 
     @property
     def sweepable(self) -> frozenset[str]:  # type: ignore[override]
-        """The settings every member honours (a backbone sweep replaces plain flow models)."""
-        return frozenset.intersection(*(m.sweepable for m in self.members)) - {"backbone"}
+        """The settings every member honours."""
+        return frozenset.intersection(*(m.sweepable for m in self.members))
 
     def with_setting(self, key: str, value: Any) -> Predictor:
         """A copy whose members all have ``key`` set (:meth:`Predictor.with_setting`)."""

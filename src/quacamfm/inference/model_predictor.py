@@ -100,10 +100,8 @@ class ModelPredictor(Predictor):
 
     @property
     def sweepable(self) -> frozenset[str]:  # type: ignore[override]
-        """``steps`` and ``solver`` (the integration); ``prior_scale`` and ``backbone`` (a
-        checkpoint list may replace it) for a flow model."""
-        flow = {"prior_scale", "backbone"} if self.has_prior_scale else set()
-        return frozenset({"steps", "solver"} | flow)
+        """``steps`` and ``solver`` (the integration), and ``prior_scale`` for a flow model."""
+        return frozenset({"steps", "solver"} | ({"prior_scale"} if self.has_prior_scale else set()))
 
     def images(self, item: dict[str, Any]) -> torch.Tensor:
         """``(1, N, 3, S, S)`` on the predictor's device."""

@@ -126,9 +126,8 @@ class Predictor:
         can_record: whether ``predict(..., record=True)`` returns the states of the path.
         reads_files: whether it reads the original image files the item points at (``paths``,
             ``frame_keys``: matching, COLMAP), not only the item's crops.
-        sweepable: the settings ``--sweep`` may vary: those :meth:`with_setting` changes
-            (``steps``, ``solver``, ``prior_scale``), and ``backbone`` for a plain flow model,
-            which a list of checkpoints may replace; a method without the swept setting is
+        sweepable: the settings :meth:`with_setting` changes (``steps``, ``solver``,
+            ``prior_scale``), which ``--sweep`` varies; a method without the swept setting is
             evaluated once.
     """
 
@@ -156,9 +155,9 @@ class Predictor:
     def with_setting(self, key: str, value: Any) -> Predictor:
         """A copy of this predictor (sharing its model weights) with setting ``key`` set to
         ``value`` and recorded in its config; ``ValueError`` if it does not honour ``key``."""
-        if key not in self.sweepable or key == "backbone":
+        if key not in self.sweepable:
             raise ValueError(f"method {self.name!r} has no setting {key!r} to vary (it honours "
-                             f"{sorted(self.sweepable - {'backbone'})})")
+                             f"{sorted(self.sweepable)})")
         p = copy.copy(self)
         setattr(p, key, value)
         p.config = dict(self.config) | {key: value}

@@ -39,8 +39,8 @@ class WrappingPredictor(Predictor):
 
     @property
     def sweepable(self) -> frozenset[str]:  # type: ignore[override]
-        """The inner predictor's settings (a backbone sweep replaces plain flow models only)."""
-        return self.inner.sweepable - {"backbone"}
+        """The inner predictor's settings."""
+        return self.inner.sweepable
 
     def with_setting(self, key: str, value: Any) -> Predictor:
         """A copy whose inner predictor has ``key`` set (:meth:`Predictor.with_setting`)."""

@@ -47,7 +47,7 @@ class SfmPredictor(Predictor):
     def __init__(self, flow: Predictor, matcher: str | None = None, flow_k: int = DEFAULT_FLOW_K,
                  options: SfmOptions | None = None, name: str = "quacamfm-sfm") -> None:
         super().__init__(flow.device)
-        if "prior_scale" in flow.sweepable and getattr(flow, "prior_scale", 1.0) == 0.0:
+        if getattr(flow, "prior_scale", 1.0) == 0.0:
             flow_k = 1  # at prior scale 0 the flow's draws coincide: one is their consensus
         self.flow = ConsensusPredictor(flow) if flow_k > 1 else flow
         self.inner = flow
