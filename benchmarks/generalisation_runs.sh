@@ -1178,3 +1178,69 @@ for x in Deep24k Deep24kSeed1; do
     --any-hypotheses
   echo
 done >> $D/paired.md
+# 27. the 48,000-step recipe at seeds 1 and 2 (docs/generalisation/budget48k_seeds.md, checks
+#     fixed before either run ended), one thread each, side by side, from a snapshot of src;
+#     each run then gets ev2's evaluations and its memorisation; MirrorArc48k and
+#     MirrorArc24kSeed1 at S = 0 on the first draw (cells left empty before)
+for s in 1 2; do
+  OMP_NUM_THREADS=1 quacamfm train $M24 --steps 48000 --seed $s \
+    --out runs/v22_arc_mirror48k_seed$s &
+done
+for x in MirrorArc48k:v22_arc_mirror48k MirrorArc24kSeed1:v22_arc_mirror24k_seed1; do
+  OMP_NUM_THREADS=1 quacamfm eval --method "${x%%:*}=quacamfm:runs/${x#*:}" --data $H \
+    --frames 10 --max-sequences 100 --sweep prior_scale=0,1 --protocol posediffusion \
+    --no-plots --out out/prior_scale_items/${x%%:*}/heldout
+done
+wait
+for s in 1 2; do
+  (ev2 MirrorArc48kSeed$s quacamfm:runs/v22_arc_mirror48k_seed$s
+   memo MirrorArc48kSeed$s v22_arc_mirror48k_seed$s) &
+done
+wait
+D=docs/generalisation/budget48k_seeds
+mkdir -p $D
+{
+  for s in 1 2; do
+    a=MirrorArc48kSeed$s b=MirrorArc24kSeed$s
+    echo "## The check at seed $s: $a against $b, second draw, S = 1"; run_pair $a $b
+    echo; echo "## Seed $s, first draw, S = 1"
+    python $P out/prior_scale_items/$a out/prior_scale_items/$b --sets heldout \
+      --label-a "$a [prior_scale=1.0]" --label-b "$b [prior_scale=1.0]"
+    echo; echo "## Seed $s, second draw, S = 0"
+    python $P out/fresh/$a out/fresh/$b --sets heldout2 --label-a "$a [prior_scale=0.0]" \
+      --label-b "$b [prior_scale=0.0]"
+    echo; echo "## $a: S = 0 against S = 1, second draw"; sweep_pair $a $a
+    echo; echo "## $a: S = 0 against S = 1, first draw"
+    python $P out/prior_scale_items/$a out/prior_scale_items/$a --sets heldout \
+      --label-a "$a [prior_scale=0.0]" --label-b "$a [prior_scale=1.0]"
+    echo; echo "## $a against the embedded model, second draw, S = 1"; run_pair $a Old
+    echo; echo "## Seed $s, real photos, 20 subsets: $a against $b, and against the embedded model"
+    python $P out/gen_x20/$a out/gen_x20/$b --subsets apple,fox
+    python $P out/gen_x20/$a out/gen_x20/Old --subsets apple,fox
+    echo; echo "## Seed $s, v2.2 test split, S = 1"
+    python $P out/gen_x/$a out/gen_x/$b --sets v22test
+    echo
+  done
+  echo "## MirrorArc48k: S = 0 against S = 1, first draw"
+  python $P out/prior_scale_items/MirrorArc48k out/prior_scale_items/MirrorArc48k --sets heldout \
+    --label-a "MirrorArc48k [prior_scale=0.0]" --label-b "MirrorArc48k [prior_scale=1.0]"
+} > $D/paired.md
+for s in 1 2; do
+  x=MirrorArc48kSeed$s
+  cp out/fresh/$x/heldout2/tables.md $D/heldout2_$x.md
+  cp out/prior_scale_items/$x/heldout/tables.md $D/heldout_$x.md
+  cp out/gen_x/$x/train_eval.txt $D/train_eval_$x.txt
+  cp runs/v22_arc_mirror48k_seed$s/config.json $D/v22_arc_mirror48k_seed${s}_config.json
+  cp runs/v22_arc_mirror48k_seed$s/metrics.csv $D/v22_arc_mirror48k_seed${s}_metrics.csv
+done
+PYTHONPATH=src python benchmarks/generalisation.py report out/gen_x/MirrorArc48kSeed1 \
+  out/gen_x/MirrorArc48kSeed2 --out $D/synthetic
+PYTHONPATH=src python benchmarks/generalisation.py report out/gen_x20/MirrorArc48kSeed1 \
+  out/gen_x20/MirrorArc48kSeed2 out/gen_x20/Old --out $D/draws20
+# the standing table of the README and docs/generalisation/README.md
+python benchmarks/generalisation_standing.py --run Old --run MirrorArc24k --run MirrorArc24kSeed1 \
+  --run MirrorArc24kSeed2 --run MirrorArc48k --run MirrorArc48kSeed1 --run MirrorArc48kSeed2 \
+  --run Deep24k --run Deep24kSeed1 --run Deep24kSeed2 --run Deep8L24k --run Deep8L24kSeed1 \
+  --recipe MirrorArc24k=MirrorArc24k,MirrorArc24kSeed1,MirrorArc24kSeed2 \
+  --recipe MirrorArc48k=MirrorArc48k,MirrorArc48kSeed1,MirrorArc48kSeed2 \
+  --recipe Deep24k=Deep24k,Deep24kSeed1,Deep24kSeed2 > docs/generalisation/standing.md
