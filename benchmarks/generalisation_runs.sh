@@ -1244,3 +1244,30 @@ python benchmarks/generalisation_standing.py --run Old --run MirrorArc24k --run 
   --recipe MirrorArc24k=MirrorArc24k,MirrorArc24kSeed1,MirrorArc24kSeed2 \
   --recipe MirrorArc48k=MirrorArc48k,MirrorArc48kSeed1,MirrorArc48kSeed2 \
   --recipe Deep24k=Deep24k,Deep24kSeed1,Deep24kSeed2 > docs/generalisation/standing.md
+# reported, no rule (budget48k_seeds.md, "TM of the recipe"): TM (6 hypotheses, 3 on the mirror
+# images) of the three seeds on the second draw and of the new seeds on the first
+tm48() {  # LABEL RUN DATA MAXSEQ SET
+  OMP_NUM_THREADS=1 quacamfm eval "--method=TM$1=consensus:ensemble:quacamfm:runs/$2+mirrored:quacamfm:runs/$2" \
+    --data $3 --frames 10 --max-sequences $4 --protocol posediffusion --no-plots \
+    --hypotheses 6 --out out/tm48s/TM$1/$5
+}
+(tm48 MirrorArc48kSeed1 v22_arc_mirror48k_seed1 $H2 200 heldout2
+ tm48 MirrorArc48kSeed2 v22_arc_mirror48k_seed2 $H 100 heldout
+ tm48 MirrorArc48k v22_arc_mirror48k $H2 200 heldout2) &
+(tm48 MirrorArc48kSeed2 v22_arc_mirror48k_seed2 $H2 200 heldout2
+ tm48 MirrorArc48kSeed1 v22_arc_mirror48k_seed1 $H 100 heldout) &
+wait
+{
+  for x in MirrorArc48k MirrorArc48kSeed1 MirrorArc48kSeed2; do
+    echo "## TM$x against $x's first hypothesis, second draw, S = 1"
+    python $P out/tm48s/TM$x out/fresh/$x --sets heldout2 --label-b "$x [prior_scale=1.0]" \
+      --any-hypotheses
+    echo
+  done
+  for x in MirrorArc48kSeed1 MirrorArc48kSeed2; do
+    echo "## TM$x against $x's first hypothesis, first draw, S = 1"
+    python $P out/tm48s/TM$x out/prior_scale_items/$x --sets heldout --label-b "$x [prior_scale=1.0]" \
+      --any-hypotheses
+    echo
+  done
+} > docs/generalisation/budget48k_seeds/paired_tm.md
