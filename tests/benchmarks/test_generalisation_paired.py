@@ -2,21 +2,10 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 from pathlib import Path
 
 import pytest
-
-_SCRIPT = Path(__file__).resolve().parents[2] / "benchmarks" / "generalisation_paired.py"
-
-
-@pytest.fixture(scope="module")
-def paired():
-    spec = importlib.util.spec_from_file_location("generalisation_paired", _SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 def _write_run(root: Path, rra: list[float], hypotheses: int, frames: int = 10) -> Path:

@@ -3,21 +3,10 @@ column, the protocol's fallback to subsets 0-4 of the 20, and the recipe means."
 
 from __future__ import annotations
 
-import importlib.util
 import json
 from pathlib import Path
 
 import pytest
-
-_SCRIPT = Path(__file__).resolve().parents[2] / "benchmarks" / "generalisation_standing.py"
-
-
-@pytest.fixture(scope="module")
-def standing():
-    spec = importlib.util.spec_from_file_location("generalisation_standing", _SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 def _metrics(folder: Path, rows: dict[str, float]) -> None:
