@@ -1271,3 +1271,21 @@ wait
     echo
   done
 } > docs/generalisation/budget48k_seeds/paired_tm.md
+# TM of the new seeds on the real photos, 20 subsets (reported, no rule)
+mkdir -p docs/generalisation/budget48k_seeds/draws20_tm
+for s in 1 2; do
+  r=quacamfm:runs/v22_arc_mirror48k_seed$s
+  OMP_NUM_THREADS=1 PYTHONPATH=src python benchmarks/generalisation.py \
+    --out out/gen_tm48s_20/TMMirrorArc48kSeed$s \
+    "--method=TMMirrorArc48kSeed$s=consensus:ensemble:$r+mirrored:$r" --sets apple,fox \
+    --draws 20 --extra --hypotheses 6 &
+done
+wait
+for s in 1 2; do
+  echo "## TMMirrorArc48kSeed$s against MirrorArc48kSeed$s's first hypothesis, real photos, 20 subsets"
+  python $P out/gen_tm48s_20/TMMirrorArc48kSeed$s out/gen_x20/MirrorArc48kSeed$s \
+    --subsets apple,fox --any-hypotheses
+  echo
+  cp out/gen_tm48s_20/TMMirrorArc48kSeed$s/summary.md \
+    docs/generalisation/budget48k_seeds/draws20_tm/summary_TMMirrorArc48kSeed$s.md
+done >> docs/generalisation/budget48k_seeds/paired_tm.md
