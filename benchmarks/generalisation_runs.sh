@@ -1273,12 +1273,9 @@ wait
 } > docs/generalisation/budget48k_seeds/paired_tm.md
 # TM of the new seeds on the real photos, 20 subsets (reported, no rule)
 mkdir -p docs/generalisation/budget48k_seeds/draws20_tm
-for s in 1 2; do
+for s in 1 2; do  # g20 (section 16): 20 real subsets, ${HYP:-6} hypotheses
   r=quacamfm:runs/v22_arc_mirror48k_seed$s
-  OMP_NUM_THREADS=1 PYTHONPATH=src python benchmarks/generalisation.py \
-    --out out/gen_tm48s_20/TMMirrorArc48kSeed$s \
-    "--method=TMMirrorArc48kSeed$s=consensus:ensemble:$r+mirrored:$r" --sets apple,fox \
-    --draws 20 --extra --hypotheses 6 &
+  g20 out/gen_tm48s_20/TMMirrorArc48kSeed$s "TMMirrorArc48kSeed$s=consensus:ensemble:$r+mirrored:$r" &
 done
 wait
 for s in 1 2; do

@@ -29,14 +29,14 @@ COLUMNS = ("first draw S=1", "first draw S=0", "second draw S=1", "second draw S
            "apple protocol", "apple 20", "fox protocol", "fox 20")
 
 
-def _eval_rra(folder: Path, label: str, scale: str) -> float | None:
-    """RRA@15 of ``label [prior_scale=scale]`` (first hypothesis) in an eval folder."""
+def _eval_rra(folder: Path, method: str) -> float | None:
+    """RRA@15 of ``method``'s first hypothesis (PoseDiffusion protocol) in an eval folder."""
     path = folder / "metrics.json"
     if not path.is_file():
         return None
     for row in json.loads(path.read_text())["results"]:
         if (row["protocol"], row["selection"]) == ("posediffusion", "first") and \
-                row["method"] == f"{label} [prior_scale={scale}]":
+                row["method"] == method:
             return float(row["mean"]["RRA@15"])
     return None
 
@@ -55,17 +55,8 @@ def _protocol_rra(gx: Path, g20: Path, label: str, key: str) -> float | None:
     got = _summary_rra(gx, label, key)
     if got is not None:
         return got
-    vals = []
-    for seed in range(5):
-        path = g20 / f"{key}_seed{seed}" / "metrics.json"
-        if not path.is_file():
-            return None
-        rows = [r for r in json.loads(path.read_text())["results"] if r["method"] == label
-                and (r["protocol"], r["selection"]) == ("posediffusion", "first")]
-        if not rows:
-            return None
-        vals.append(float(rows[0]["mean"]["RRA@15"]))
-    return sum(vals) / len(vals)
+    vals = [_eval_rra(g20 / f"{key}_seed{seed}", label) for seed in range(5)]
+    return None if None in vals else sum(vals) / len(vals)
 
 
 def figures(root: Path, label: str) -> dict[str, float | None]:
@@ -73,12 +64,12 @@ def figures(root: Path, label: str) -> dict[str, float | None]:
     first = root / "prior_scale_items" / label / "heldout"
     second = root / "fresh" / label / "heldout2"
     gx, g20 = root / "gen_x" / label, root / "gen_x20" / label
-    s1 = _eval_rra(first, label, "1.0")
+    s1 = _eval_rra(first, f"{label} [prior_scale=1.0]")
     return {
         "first draw S=1": s1 if s1 is not None else _summary_rra(gx, label, "heldout"),
-        "first draw S=0": _eval_rra(first, label, "0.0"),
-        "second draw S=1": _eval_rra(second, label, "1.0"),
-        "second draw S=0": _eval_rra(second, label, "0.0"),
+        "first draw S=0": _eval_rra(first, f"{label} [prior_scale=0.0]"),
+        "second draw S=1": _eval_rra(second, f"{label} [prior_scale=1.0]"),
+        "second draw S=0": _eval_rra(second, f"{label} [prior_scale=0.0]"),
         "v2.2 test": _summary_rra(gx, label, "v22test"),
         "apple protocol": _protocol_rra(gx, g20, label, "apple"),
         "apple 20": _summary_rra(g20, label, "apple"),
