@@ -214,3 +214,21 @@ def test_predict_aggregates_ensembles_and_records_their_checkpoints():
 
     p = ConsensusPredictor(EnsemblePredictor([_Ck(0), MirroredPredictor(_Ck(0)), _Ck(1)]))
     assert _checkpoints(p) == ["run0.pt", "run1.pt"]
+
+
+def test_coinciding_draws_follow_the_flow_members_share_of_k(tmp_path):
+    """Draws coincide only where a flow model at prior scale 0 is asked for more than one of
+    them: a member of an ensemble gets its round-robin share of K; a wrapper passes K on."""
+    from tiny_run import untrained_run
+
+    ckpt = untrained_run(tmp_path / "run")
+    flow = build_predictor(f"quacamfm:{ckpt}", prior_scale=0.0)
+    assert flow.coinciding_draws(2) and not flow.coinciding_draws(1)
+    assert not build_predictor(f"quacamfm:{ckpt}").coinciding_draws(8)  # scale 1: distinct
+    assert not build_predictor(f"quacamfm:{ckpt}", prior_scale=0.5).coinciding_draws(8)
+    assert build_predictor(f"consensus:quacamfm:{ckpt}", prior_scale=0.0).coinciding_draws(2)
+    pair = build_predictor(f"ensemble:quacamfm:{ckpt}+mirrored:quacamfm:{ckpt}", prior_scale=0.0)
+    assert not pair.coinciding_draws(2)  # one draw per member: two different models
+    assert pair.coinciding_draws(3)  # the first member draws twice
+    assert not EnsemblePredictor([_Tagged(0), _Tagged(1)]).coinciding_draws(6)  # no prior
+    assert not StaticPredictor().coinciding_draws(4)

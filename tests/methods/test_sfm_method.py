@@ -5,6 +5,7 @@ provenance; a blank photo is placed by the flow and marked so."""
 from __future__ import annotations
 
 import json
+import warnings
 
 import numpy as np
 import pytest
@@ -64,6 +65,26 @@ def test_flow_at_prior_scale_zero_is_drawn_once(scene):
     zero = build_predictor(f"quacamfm-sfm:{ckpt},flow_k=4", prior_scale=0.0)
     assert zero.flow_k == 1 and zero.config["flow_k"] == 1
     assert zero.config["flow"]["prior_scale"] == 0.0
+    # its K answers are copies of one reconstruction, not coinciding flow draws: predict's
+    # warning about those is for a flow model sampled K times (its inner flow, here)
+    assert not zero.coinciding_draws(4) and zero.inner.coinciding_draws(4)
+
+
+def test_predict_at_prior_scale_zero_warns_only_for_a_flow_sampled_k_times(scene, tmp_path):
+    folder, ckpt, _ = scene
+    kw = dict(checkpoint=ckpt, progress=False, write_figures=False, hypotheses=2,
+              prior_scale=0.0)
+    with warnings.catch_warnings():
+        warnings.filterwarnings("error", message="--prior-scale")
+        predict_folder(folder, tmp_path / "sfm", **kw,
+                       methods=["quacamfm-sfm:" + str(ckpt) + ",matcher=sift"])
+    facts = json.loads((tmp_path / "sfm" / "cameras.json").read_text())["prediction"]
+    assert "no uncertainty" not in facts["uncertainty_deg"]
+    # the same photos with the flow itself: its two draws coincide, and the user is told
+    with pytest.warns(UserWarning, match=r"--prior-scale 0 with 2 hypotheses.*\(quacamfm\)"):
+        predict_folder(folder, tmp_path / "flow", **kw, methods=["quacamfm"])
+    facts = json.loads((tmp_path / "flow" / "cameras.json").read_text())["prediction"]
+    assert "this spread is no uncertainty" in facts["uncertainty_deg"]
 
 
 def test_predict_exports_provenance_and_marks_a_flow_camera(scene, tmp_path):

@@ -293,12 +293,6 @@ def predict_folder(
     except ValueError as e:
         raise ValueError(f"--prior-scale: {e}") from None
     k = int(hypotheses)
-    if prior_scale == 0.0 and k > 1:
-        warnings.warn(f"--prior-scale 0 with {k} hypotheses: every flow hypothesis starts at the "
-                      "identity, so one flow model's hypotheses coincide; their spread "
-                      "(uncertainty_deg) then measures no uncertainty and their consensus is "
-                      "one draw. Use -K 1 at scale 0, or a scale above 0 for K > 1",
-                      stacklevel=2)
     probe = PhotoFolder(photos, image_size=1, max_side=max_side, focal_guess=focal_guess)
     ck = Path(checkpoint) if checkpoint is not None else default_checkpoint()
     inputs = [probe.folder, probe.gt_source, photos, ck]
@@ -319,6 +313,14 @@ def predict_folder(
         preds.append(build_predictor(s, default_checkpoint=default_ck, device=device,
                                      steps=int(steps), solver=solver, prior_scale=prior_scale))
         bar.update(1)
+    # only where a flow model itself samples several of the K (quacamfm-sfm's K are copies)
+    coincide = [p.name for p in preds if p.coinciding_draws(k)]
+    if coincide:
+        warnings.warn(f"--prior-scale 0 with {k} hypotheses: every flow hypothesis starts at the "
+                      f"identity, so one flow model's hypotheses coincide ({', '.join(coincide)}); "
+                      "their spread (uncertainty_deg) then measures no uncertainty and their "
+                      "consensus is one draw. Use -K 1 at scale 0, or a scale above 0 for K > 1",
+                      stacklevel=2)
 
     bar.set_postfix_str("photos")
     items = _Items(photos, [p.image_size for p in preds if p.image_size is not None], max_side,
@@ -339,7 +341,8 @@ def predict_folder(
     bar.set_postfix_str("export")
     label = _folder_label(items.folder.folder)
     notes = _notes(runs, named, photos_, label, k, steps, solver, score, prior_scale)
-    facts = _prediction_facts(main, named.names, k, items.first, focal_guess, prior_scale)
+    facts = _prediction_facts(main, named.names, k, items.first, focal_guess, prior_scale,
+                              coincide=preds[0].coinciding_draws(k))
     paths = [p for p, ok in zip(photos_.paths, main.posed.tolist()) if ok]
     with staged_output(out, owned or ()) as tmp:
         files = [exports.write_cameras_json(tmp, named, facts)]
@@ -479,12 +482,14 @@ def _facts(pred: Prediction) -> dict[str, Any]:
 
 
 def _prediction_facts(main: MethodRun, names: list[str], k: int, item: dict,
-                      focal_guess: float, prior_scale: float = 1.0) -> dict[str, Any]:
-    """The ``prediction`` entry of cameras.json: how the cameras were made."""
+                      focal_guess: float, prior_scale: float = 1.0,
+                      coincide: bool = False) -> dict[str, Any]:
+    """The ``prediction`` entry of cameras.json: how the cameras were made (``coincide``: the
+    exported method's K hypotheses coincide by construction, :meth:`Predictor.coinciding_draws`)."""
     learned = main.checkpoint is not None
     spread = ("per-camera spread: mean geodesic angle of the camera's relative rotations in the "
               "other hypotheses around the medoid's (degrees)")
-    if prior_scale == 0.0:
+    if coincide:
         spread += ("; at prior scale 0 one flow model's hypotheses start alike and coincide, so "
                    "this spread is no uncertainty")
     return {

@@ -73,6 +73,11 @@ class EnsemblePredictor(Predictor):
         p.config = dict(self.config) | {"members": [dict(m.config) for m in p.members]}
         return p
 
+    def coinciding_draws(self, num_hypotheses: int) -> bool:
+        """Whether any member's share of the K hypotheses (:func:`member_counts`) coincides."""
+        counts = member_counts(num_hypotheses, len(self.members))
+        return any(m.coinciding_draws(c) for m, c in zip(self.members, counts))
+
     def predict(
         self, item: dict[str, Any], num_hypotheses: int, generator: torch.Generator,
         record: bool = False,

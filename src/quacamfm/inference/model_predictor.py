@@ -98,6 +98,10 @@ class ModelPredictor(Predictor):
         """Whether ``prior_scale`` applies: the model's declared capability."""
         return bool(getattr(self.model, "has_prior_scale", False))
 
+    def coinciding_draws(self, num_hypotheses: int) -> bool:
+        """A flow model at prior scale 0 asked for K > 1 draws: they start alike and coincide."""
+        return self.has_prior_scale and self.prior_scale == 0.0 and int(num_hypotheses) > 1
+
     @property
     def sweepable(self) -> frozenset[str]:  # type: ignore[override]
         """``steps`` and ``solver`` (the integration), and ``prior_scale`` for a flow model."""

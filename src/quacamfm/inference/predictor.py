@@ -169,6 +169,13 @@ class Predictor:
             raise ValueError(f"method {self.name!r} does not record its path (can_record is "
                              "False); ask for record=False")
 
+    def coinciding_draws(self, num_hypotheses: int) -> bool:
+        """Whether ``num_hypotheses`` hypotheses would include draws that coincide by
+        construction: a flow model asked for more than one draw at prior scale 0, where every
+        draw starts at the prior's centre. ``False`` here (no prior is sampled); the flow
+        predictors and the wrappers and ensembles around them say otherwise."""
+        return False
+
     def floor_parts(
         self, item: dict[str, Any], num_hypotheses: int, generator: torch.Generator
     ) -> dict[str, float] | None:

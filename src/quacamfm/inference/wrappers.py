@@ -51,6 +51,10 @@ class WrappingPredictor(Predictor):
         p.config = dict(self.config) | {"inner": dict(p.inner.config)}
         return p
 
+    def coinciding_draws(self, num_hypotheses: int) -> bool:
+        """The inner predictor's, which is asked for the same K."""
+        return self.inner.coinciding_draws(num_hypotheses)
+
     def prepare(self, item: dict[str, Any]) -> dict[str, Any]:
         """The item the inner predictor sees (the item itself unless a subclass changes it)."""
         return item
