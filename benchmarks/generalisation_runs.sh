@@ -1286,3 +1286,38 @@ for s in 1 2; do
   cp out/gen_tm48s_20/TMMirrorArc48kSeed$s/summary.md \
     docs/generalisation/budget48k_seeds/draws20_tm/summary_TMMirrorArc48kSeed$s.md
 done >> docs/generalisation/budget48k_seeds/paired_tm.md
+
+# 28. a third, unread draw of the held-out style (docs/generalisation/third_draw.md, rules fixed
+#     before the draw was generated): nothing trained; ten runs' first hypotheses at S = 0 and
+#     1, TM (6 hypotheses) and TM12 of the three 48,000-step seeds, S = 1
+quacamfm synth data/synth_proc_s2 --preset proc --seed 2 --workers 2 \
+  --categories heldout_object --num-sequences 200
+H3=synthetic:data/synth_proc_s2:unseen
+third() {  # LABEL SPEC: first hypothesis at S = 0 and 1
+  OMP_NUM_THREADS=1 quacamfm eval --method "$1=$2" --data $H3 --frames 10 --max-sequences 200 \
+    --sweep prior_scale=0,1 --protocol posediffusion --no-plots --out out/third/$1/heldout3
+}
+third_tm() {  # K PREFIX LABEL RUN: the consensus of K hypotheses, half on the mirror images
+  local r=quacamfm:runs/$4
+  OMP_NUM_THREADS=1 quacamfm eval "--method=$2$3=consensus:ensemble:$r+mirrored:$r" --data $H3 \
+    --frames 10 --max-sequences 200 --protocol posediffusion --no-plots --hypotheses $1 \
+    --out out/third/$2$3/heldout3
+}
+(third Old $old
+ for x in MirrorArc24k:v22_arc_mirror24k MirrorArc24kSeed1:v22_arc_mirror24k_seed1 \
+     MirrorArc24kSeed2:v22_arc_mirror24k_seed2 Deep24k:v22_arc_mirror24k_deep; do
+   third ${x%%:*} quacamfm:runs/${x#*:}
+ done
+ for x in MirrorArc48k:v22_arc_mirror48k MirrorArc48kSeed1:v22_arc_mirror48k_seed1 \
+     MirrorArc48kSeed2:v22_arc_mirror48k_seed2; do
+   third_tm 6 TM ${x%%:*} ${x#*:}
+ done
+ third_tm 12 TM12 MirrorArc48kSeed2 v22_arc_mirror48k_seed2) &
+(for x in MirrorArc48k:v22_arc_mirror48k MirrorArc48kSeed1:v22_arc_mirror48k_seed1 \
+     MirrorArc48kSeed2:v22_arc_mirror48k_seed2 Deep24kSeed1:v22_arc_mirror24k_deep_seed1 \
+     Deep24kSeed2:v22_arc_mirror24k_deep_seed2; do
+   third ${x%%:*} quacamfm:runs/${x#*:}
+ done
+ third_tm 12 TM12 MirrorArc48k v22_arc_mirror48k
+ third_tm 12 TM12 MirrorArc48kSeed1 v22_arc_mirror48k_seed1) &
+wait

@@ -11,6 +11,8 @@ Columns (a blank where a run was not scored there):
   (``--prior-scale``; S = 1 is the paper's sampling and the default):
   ``out/prior_scale_items/RUN/heldout``, or ``out/gen_x/RUN/summary.json`` for S = 1;
 * second draw (200 sequences, ``data/synth_proc_s1``) at S = 1 / S = 0: ``out/fresh/RUN/heldout2``;
+* third draw (200 sequences, ``data/synth_proc_s2``, ``docs/generalisation/third_draw.md``) at
+  S = 1 / S = 0: ``out/third/RUN/heldout3``;
 * the version 2.2 test split (at most 25 sequences per capture type): ``out/gen_x/RUN``;
 * the real photos, apple and fox, by the protocol (5 subsets of 10 photos, seeds 0-4:
   ``out/gen_x/RUN``, else subsets 0-4 of the 20) and over 20 subsets (``out/gen_x20/RUN``).
@@ -25,8 +27,9 @@ import argparse
 import json
 from pathlib import Path
 
-COLUMNS = ("first draw S=1", "first draw S=0", "second draw S=1", "second draw S=0", "v2.2 test",
-           "apple protocol", "apple 20", "fox protocol", "fox 20")
+COLUMNS = ("first draw S=1", "first draw S=0", "second draw S=1", "second draw S=0",
+           "third draw S=1", "third draw S=0", "v2.2 test", "apple protocol", "apple 20",
+           "fox protocol", "fox 20")
 
 
 def _eval_rra(folder: Path, method: str) -> float | None:
@@ -63,6 +66,7 @@ def figures(root: Path, label: str) -> dict[str, float | None]:
     """Every column of one run (``None`` where it was not scored)."""
     first = root / "prior_scale_items" / label / "heldout"
     second = root / "fresh" / label / "heldout2"
+    third = root / "third" / label / "heldout3"
     gx, g20 = root / "gen_x" / label, root / "gen_x20" / label
     s1 = _eval_rra(first, f"{label} [prior_scale=1.0]")
     return {
@@ -70,6 +74,8 @@ def figures(root: Path, label: str) -> dict[str, float | None]:
         "first draw S=0": _eval_rra(first, f"{label} [prior_scale=0.0]"),
         "second draw S=1": _eval_rra(second, f"{label} [prior_scale=1.0]"),
         "second draw S=0": _eval_rra(second, f"{label} [prior_scale=0.0]"),
+        "third draw S=1": _eval_rra(third, f"{label} [prior_scale=1.0]"),
+        "third draw S=0": _eval_rra(third, f"{label} [prior_scale=0.0]"),
         "v2.2 test": _summary_rra(gx, label, "v22test"),
         "apple protocol": _protocol_rra(gx, g20, label, "apple"),
         "apple 20": _summary_rra(g20, label, "apple"),

@@ -27,6 +27,8 @@ def _run(root: Path, label: str, base: float, with_protocol: bool) -> None:
              {f"{label} [prior_scale=0.0]": base + 2, f"{label} [prior_scale=1.0]": base})
     _metrics(root / "fresh" / label / "heldout2",
              {f"{label} [prior_scale=0.0]": base + 3, f"{label} [prior_scale=1.0]": base + 1})
+    _metrics(root / "third" / label / "heldout3",
+             {f"{label} [prior_scale=0.0]": base + 5, f"{label} [prior_scale=1.0]": base + 4})
     sets = {"v22test": base + 30}
     if with_protocol:
         sets.update(apple=base - 10, fox=base - 20)
@@ -41,7 +43,8 @@ def test_columns_come_from_their_folders(standing, tmp_path):
     _run(tmp_path, "A", 40.0, with_protocol=True)
     f = standing.figures(tmp_path, "A")
     assert f == {"first draw S=1": 40.0, "first draw S=0": 42.0, "second draw S=1": 41.0,
-                 "second draw S=0": 43.0, "v2.2 test": 70.0, "apple protocol": 30.0,
+                 "second draw S=0": 43.0, "third draw S=1": 44.0, "third draw S=0": 45.0,
+                 "v2.2 test": 70.0, "apple protocol": 30.0,
                  "apple 20": 29.0, "fox protocol": 20.0, "fox 20": 19.0}
     assert standing.figures(tmp_path, "missing")["second draw S=1"] is None
 
@@ -62,4 +65,4 @@ def test_recipe_row_is_the_mean_with_its_range(standing, tmp_path):
     # a figure missing from one member leaves the recipe's cell blank
     text = standing.table(tmp_path, [], [("R", ["A", "nope"])])
     cells = [c.strip() for c in text.splitlines()[-1].strip("|").split("|")]
-    assert cells == ["R, mean of 2 seeds (range)"] + [""] * 9
+    assert cells == ["R, mean of 2 seeds (range)"] + [""] * 11
