@@ -341,7 +341,7 @@ def predict_folder(
     bar.set_postfix_str("export")
     label = _folder_label(items.folder.folder)
     notes = _notes(runs, named, photos_, label, k, steps, solver, score, prior_scale)
-    facts = _prediction_facts(main, named.names, k, items.first, focal_guess, prior_scale,
+    facts = _prediction_facts(main, named.names, k, items.first, focal_guess,
                               coincide=preds[0].coinciding_draws(k))
     paths = [p for p, ok in zip(photos_.paths, main.posed.tolist()) if ok]
     with staged_output(out, owned or ()) as tmp:
@@ -482,8 +482,7 @@ def _facts(pred: Prediction) -> dict[str, Any]:
 
 
 def _prediction_facts(main: MethodRun, names: list[str], k: int, item: dict,
-                      focal_guess: float, prior_scale: float = 1.0,
-                      coincide: bool = False) -> dict[str, Any]:
+                      focal_guess: float, coincide: bool = False) -> dict[str, Any]:
     """The ``prediction`` entry of cameras.json: how the cameras were made (``coincide``: the
     exported method's K hypotheses coincide by construction, :meth:`Predictor.coinciding_draws`)."""
     learned = main.checkpoint is not None
