@@ -12,11 +12,15 @@ from token_trunks import (
     METHODS,
     D,
     G,
+    assert_bf16_autocast_close,
+    assert_checkpoint_predicts,
+    assert_checkpoint_round_trip,
     assert_equivariant_to_frames_1_to_n,
+    assert_frame_0_is_the_reference,
     assert_loss_reaches_every_parameter,
+    assert_tokens_reused_over_repeats,
     forward_calls,
     net_inputs,
-    random_targets,
     sample_then_loss,
     trunk_cfg,
     trunk_model,
@@ -24,9 +28,8 @@ from token_trunks import (
 from toy_scene import CHANNELS, GRID, toy_loss_drop
 
 from quacamfm.configs.model import ModelConfig, field_help
-from quacamfm.methods import CATALOG, build_predictor, load_checkpoint
 from quacamfm.models.patch_tokens import ContextEncoder, embed_patches
-from quacamfm.models.velocity import FrameTokenTransformer, reference_indicator, repeat_tokens
+from quacamfm.models.velocity import FrameTokenTransformer, reference_indicator
 
 torch.set_num_threads(1)
 
@@ -137,14 +140,9 @@ def test_equivariant_to_permutations_of_frames_1_to_n(method, pool):
 @pytest.mark.parametrize("method", ["quacamfm", "posereg"])
 def test_frame_0_is_the_reference(method):
     net = ctx_model(method).net.double().eval()
-    feats, pose, t = net_inputs(net, 2, 4, dtype=torch.float64)
-    swap = torch.tensor([2, 1, 0, 3])
+    feats, swap = assert_frame_0_is_the_reference(net)
     with torch.no_grad():
-        out = net(feats, pose, t)
-        outs = net(feats[:, swap], None if pose is None else pose[:, swap], t)
         ctx, ctxs = net.context(feats), net.context(feats[:, swap])
-    for name in out:  # not merely the swapped outputs: the new frame 0 is the reference
-        assert (outs[name] - out[name][:, swap]).abs().amax() > 1e-3, name
     assert (ctxs - ctx[:, swap]).abs().amax() > 1e-3  # the context itself flags frame 0
 
 
@@ -178,20 +176,7 @@ def test_the_context_is_not_the_frame_trunk():
 
 @pytest.mark.parametrize("method", ["quacamfm", "diffusion"])
 def test_context_tokens_reused_over_repeats_and_hypotheses(method):
-    m = ctx_model(method).eval()
-    net = m.net
-    feats, pose, t = net_inputs(net, 2, 3)
-    tok = net.frame_tokens(feats)
-    rep = repeat_tokens(tok, 3)
-    assert rep.shape == (6, 3, 32)
-    torch.testing.assert_close(rep, net.frame_tokens(feats.repeat(3, 1, 1)))
-    torch.testing.assert_close(tok.repeat_interleave(2, dim=0),
-                               net.frame_tokens(feats.repeat_interleave(2, dim=0)))
-    with torch.no_grad():
-        a = net.forward_tokens(rep, pose.repeat(3, 1, 1), t.repeat(3))
-        b = net(feats.repeat(3, 1, 1), pose.repeat(3, 1, 1), t.repeat(3))
-    for k in a:
-        torch.testing.assert_close(a[k], b[k])
+    assert_tokens_reused_over_repeats(ctx_model(method).eval(), (6, 3, 32))
 
 
 @pytest.mark.parametrize("method", ["quacamfm", "diffusion"])
@@ -203,24 +188,7 @@ def test_sampling_runs_the_context_encoder_once(method, monkeypatch):
 
 
 def test_context_trunk_under_bf16_autocast():
-    m = ctx_model("quacamfm", feature_standardize=True)
-    net = m.net
-    feats, pose, t = net_inputs(net, 2, 4)
-    with torch.no_grad():
-        ref = net(feats, pose, t)
-    R, tr = random_targets(2, 4)
-    with torch.autocast("cpu", dtype=torch.bfloat16):
-        out = net(feats, pose, t)
-        loss, _ = m.compute_loss({"features": feats, "R_cam_from_world": R,
-                                  "t_cam_from_world": tr}, torch.Generator().manual_seed(0))
-        s = m.sample(feats, 2, torch.Generator().manual_seed(0), steps=2)
-    loss.backward()
-    assert torch.isfinite(loss) and torch.isfinite(s.t_cam_from_world).all()
-    for k in ref:
-        assert out[k].dtype == torch.float32
-        torch.testing.assert_close(out[k], ref[k], atol=0.1, rtol=0.1)
-    assert all(p.grad is not None and p.grad.dtype == torch.float32
-               for p in net.parameters() if p.requires_grad)
+    assert_bf16_autocast_close(ctx_model("quacamfm", feature_standardize=True), sample=True)
 
 
 # ---------------------------------------------------------------------------- checkpoints
@@ -229,34 +197,16 @@ def test_context_trunk_under_bf16_autocast():
 def test_context_checkpoint_round_trip(tmp_path):
     run = untrained_run(tmp_path / "run", tokens="context", feature_grid=2, context_layers=2,
                         patch_pool=1)
-    model, cfg = load_checkpoint(run, build_backbone=False)
-    assert (cfg.model.tokens, cfg.model.patch_pool, cfg.model.context_layers) == ("context", 1, 2)
-    assert model.net.tokens == "context" and model.net.num_patches == 1
-    torch.manual_seed(0)
-    fresh = CATALOG["quacamfm"].model(cfg.model, build_backbone=False).eval()
-    sd = model.state_dict()
-    assert sd.keys() == fresh.state_dict().keys()
+    model, sd = assert_checkpoint_round_trip(run, "context", patch_pool=1, context_layers=2)
+    assert model.net.num_patches == 1
     assert any(k.startswith("net.context.blocks.1.") for k in sd)
-    for k, v in fresh.state_dict().items():
-        assert torch.equal(sd[k], v), k
-    feats, pose, t = net_inputs(model.net, 1, 3)
-    with torch.no_grad():
-        a, b = model.net(feats, pose, t), fresh.net(feats, pose, t)
-    for k in a:
-        assert torch.equal(a[k], b[k])
 
 
 @pytest.mark.parametrize("method", ["quacamfm", "posereg", "diffusion"])
 def test_context_checkpoint_predicts(method, tmp_path):
     run = untrained_run(tmp_path / method, tokens="context", feature_grid=2, context_layers=2,
                         method=method)
-    pred = build_predictor(f"{method}:{run}", steps=2)
-    item = {"images": torch.rand(3, 3, 32, 32), "R_cam_from_world": torch.eye(3).repeat(3, 1, 1)}
-    p = pred.predict(item, 2, torch.Generator().manual_seed(1))
-    assert p.R_cam_from_world.shape[-3:] == (3, 3, 3) and p.valid.all()
-    if method == "quacamfm":
-        floor = pred.floor_parts(item, 2, torch.Generator().manual_seed(1))
-        assert floor["velocity_s"] >= 0
+    assert_checkpoint_predicts(run, method)
 
 
 # ---------------------------------------------------------------------------- learning

@@ -14,7 +14,12 @@ from token_trunks import (
     C,
     D,
     G,
+    assert_bf16_autocast_close,
+    assert_checkpoint_predicts,
+    assert_checkpoint_round_trip,
     assert_equivariant_to_frames_1_to_n,
+    assert_frame_0_is_the_reference,
+    assert_tokens_reused_over_repeats,
     net_inputs,
     random_targets,
     trunk_cfg,
@@ -24,8 +29,8 @@ from toy_scene import CHANNELS, GRID, toy_loss_drop
 
 from quacamfm.app.assets import default_checkpoint
 from quacamfm.configs.model import ModelConfig, field_help
-from quacamfm.methods import CATALOG, build_predictor, load_checkpoint
-from quacamfm.models.velocity import FrameTokenTransformer, reference_indicator, repeat_tokens
+from quacamfm.methods import load_checkpoint
+from quacamfm.models.velocity import FrameTokenTransformer, reference_indicator
 
 torch.set_num_threads(1)
 
@@ -135,14 +140,7 @@ def test_equivariant_to_permutations_of_frames_1_to_n(method):
 
 @pytest.mark.parametrize("method", ["quacamfm", "posereg"])
 def test_frame_0_is_the_reference(method):
-    net = patch_model(method).net.double().eval()
-    feats, pose, t = net_inputs(net, 2, 4, dtype=torch.float64)
-    swap = torch.tensor([2, 1, 0, 3])
-    with torch.no_grad():
-        out = net(feats, pose, t)
-        outs = net(feats[:, swap], None if pose is None else pose[:, swap], t)
-    for name in out:  # not merely the swapped outputs: the new frame 0 is the reference
-        assert (outs[name] - out[name][:, swap]).abs().amax() > 1e-3, name
+    assert_frame_0_is_the_reference(patch_model(method).net.double().eval())
 
 
 def test_frames_see_each_other_through_the_global_layers():
@@ -161,41 +159,15 @@ def test_frames_see_each_other_through_the_global_layers():
 @pytest.mark.parametrize("method", ["quacamfm", "diffusion"])
 def test_patch_tokens_reused_over_repeats_and_hypotheses(method):
     m = patch_model(method).eval()
-    net = m.net
-    feats, pose, t = net_inputs(net, 2, 3)
-    tok = net.frame_tokens(feats)
-    rep = repeat_tokens(tok, 3)
-    assert rep.shape == (6, 3, G * G, 32)
-    torch.testing.assert_close(rep, net.frame_tokens(feats.repeat(3, 1, 1)))
-    torch.testing.assert_close(tok.repeat_interleave(2, dim=0),
-                               net.frame_tokens(feats.repeat_interleave(2, dim=0)))
-    with torch.no_grad():
-        a = net.forward_tokens(rep, pose.repeat(3, 1, 1), t.repeat(3))
-        b = net(feats.repeat(3, 1, 1), pose.repeat(3, 1, 1), t.repeat(3))
-    for k in a:
-        torch.testing.assert_close(a[k], b[k])
+    tok = assert_tokens_reused_over_repeats(m, (6, 3, G * G, 32))
     # a frame-mode (B, N, d) tensor is refused by a patch trunk
+    _, pose, t = net_inputs(m.net, 2, 3)
     with pytest.raises(ValueError, match=r"tok must have shape \(B, N, 16, 32\)"):
-        net.forward_tokens(tok[:, :, 0], pose, t)
+        m.net.forward_tokens(tok[:, :, 0], pose, t)
 
 
 def test_patch_trunk_under_bf16_autocast():
-    m = patch_model("quacamfm", feature_standardize=True)
-    net = m.net
-    feats, pose, t = net_inputs(net, 2, 4)
-    with torch.no_grad():
-        ref = net(feats, pose, t)
-    R, tr = random_targets(2, 4)
-    with torch.autocast("cpu", dtype=torch.bfloat16):
-        out = net(feats, pose, t)
-        loss, _ = m.compute_loss({"features": feats, "R_cam_from_world": R,
-                                  "t_cam_from_world": tr}, torch.Generator().manual_seed(0))
-    loss.backward()
-    for k in ref:
-        assert out[k].dtype == torch.float32
-        torch.testing.assert_close(out[k], ref[k], atol=0.1, rtol=0.1)
-    assert all(p.grad is not None and p.grad.dtype == torch.float32
-               for p in net.parameters() if p.requires_grad)
+    assert_bf16_autocast_close(patch_model("quacamfm", feature_standardize=True))
 
 
 # ---------------------------------------------------------------------------- default, ckpt
@@ -249,20 +221,8 @@ def test_shipped_frame_checkpoint_loads_strictly():
 def test_patch_checkpoint_round_trip(tmp_path):
     run = untrained_run(tmp_path / "run", tokens="patch", feature_grid=2, num_layers=2,
                         patch_pool=1)
-    model, cfg = load_checkpoint(run, build_backbone=False)
-    assert (cfg.model.tokens, cfg.model.patch_pool) == ("patch", 1)
-    assert model.net.tokens == "patch" and model.net.num_patches == 1
-    torch.manual_seed(0)
-    fresh = CATALOG["quacamfm"].model(cfg.model, build_backbone=False).eval()
-    sd = model.state_dict()
-    assert sd.keys() == fresh.state_dict().keys()
-    for k, v in fresh.state_dict().items():
-        assert torch.equal(sd[k], v), k
-    feats, pose, t = net_inputs(model.net, 1, 3)
-    with torch.no_grad():
-        a, b = model.net(feats, pose, t), fresh.net(feats, pose, t)
-    for k in a:
-        assert torch.equal(a[k], b[k])
+    model, _ = assert_checkpoint_round_trip(run, "patch", patch_pool=1)
+    assert model.net.num_patches == 1
 
 
 @pytest.mark.parametrize("method", ["quacamfm", "diffusion"])
@@ -270,12 +230,7 @@ def test_patch_checkpoint_predicts_and_times_its_parts(method, tmp_path):
     """The predictor's per-part timing expands the precomputed tokens over K hypotheses."""
     run = untrained_run(tmp_path / method, tokens="patch", feature_grid=2, num_layers=2,
                         method=method)
-    pred = build_predictor(f"{method}:{run}", steps=2)
-    item = {"images": torch.rand(3, 3, 32, 32), "R_cam_from_world": torch.eye(3).repeat(3, 1, 1)}
-    p = pred.predict(item, 2, torch.Generator().manual_seed(1))
-    assert p.R_cam_from_world.shape[-3:] == (3, 3, 3) and p.valid.all()
-    floor = pred.floor_parts(item, 2, torch.Generator().manual_seed(1))
-    assert floor["velocity_s"] >= 0
+    assert_checkpoint_predicts(run, method)
 
 
 # ---------------------------------------------------------------------------- learning
