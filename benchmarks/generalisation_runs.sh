@@ -1321,3 +1321,24 @@ third_tm() {  # K PREFIX LABEL RUN: the consensus of K hypotheses, half on the m
  third_tm 12 TM12 MirrorArc48k v22_arc_mirror48k
  third_tm 12 TM12 MirrorArc48kSeed1 v22_arc_mirror48k_seed1) &
 wait
+
+# 29. MirrorArc48k retrained on a fresh machine and scored on the third draw, with TM and TM12
+#     (docs/generalisation/third_draw.md, last section; plan fixed before training ended):
+#     section 15's data, section 18's command with two threads, section 28's evaluations
+quacamfm synth data/synth_arc --preset proc_arc --seed 1 --workers 2
+OMP_NUM_THREADS=2 quacamfm train $M24 --steps 48000 --out runs/v22_arc_mirror48k
+r=quacamfm:runs/v22_arc_mirror48k
+OMP_NUM_THREADS=2 quacamfm eval --method "MirrorArc48kRe=$r" --data $H3 --frames 10 \
+  --max-sequences 200 --sweep prior_scale=0,1 --protocol posediffusion --no-plots \
+  --out out/third/MirrorArc48kRe/heldout3
+for k in 6 12; do
+  p=TM; [ $k = 12 ] && p=TM12
+  OMP_NUM_THREADS=2 quacamfm eval "--method=${p}MirrorArc48kRe=consensus:ensemble:$r+mirrored:$r" \
+    --data $H3 --frames 10 --max-sequences 200 --protocol posediffusion --no-plots \
+    --hypotheses $k --out out/third/${p}MirrorArc48kRe/heldout3
+done
+P=benchmarks/generalisation_paired.py
+for p in TM TM12; do
+  python $P out/third/${p}MirrorArc48kRe/heldout3 out/third/MirrorArc48kRe/heldout3 \
+    --label-b MirrorArc48kRe --any-hypotheses
+done > docs/generalisation/third_draw/paired_retrain.md
