@@ -1339,6 +1339,14 @@ for k in 6 12; do
 done
 P=benchmarks/generalisation_paired.py
 for p in TM TM12; do
-  python $P out/third/${p}MirrorArc48kRe/heldout3 out/third/MirrorArc48kRe/heldout3 \
-    --label-b MirrorArc48kRe --any-hypotheses
+  python $P out/third/${p}MirrorArc48kRe out/third/MirrorArc48kRe --sets heldout3 \
+    --label-b "MirrorArc48kRe [prior_scale=1.0]" --any-hypotheses; echo
 done > docs/generalisation/third_draw/paired_retrain.md
+# the embedded model's TM on the third draw (reported as it fell, no rule), against its first
+# hypothesis at S = 1 (third Old, section 28)
+OMP_NUM_THREADS=1 quacamfm eval "--method=TMOld=consensus:ensemble:$old+mirrored:$old" --data $H3 \
+  --frames 10 --max-sequences 200 --protocol posediffusion --no-plots --hypotheses 6 \
+  --out out/third/TMOld/heldout3
+cp out/third/TMOld/heldout3/tables.md docs/generalisation/third_draw/heldout3_TMOld.md
+python $P out/third/TMOld out/third/Old --sets heldout3 --label-b "Old [prior_scale=1.0]" \
+  --any-hypotheses > docs/generalisation/third_draw/paired_TMOld_Old.md
