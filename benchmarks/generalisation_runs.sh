@@ -1342,6 +1342,21 @@ for p in TM TM12; do
   python $P out/third/${p}MirrorArc48kRe out/third/MirrorArc48kRe --sets heldout3 \
     --label-b "MirrorArc48kRe [prior_scale=1.0]" --any-hypotheses; echo
 done > docs/generalisation/third_draw/paired_retrain.md
+D=docs/generalisation/third_draw
+python $P out/third/MirrorArc48kRe out/third/MirrorArc48kRe --sets heldout3 \
+  --label-a "MirrorArc48kRe [prior_scale=0.0]" --label-b "MirrorArc48kRe [prior_scale=1.0]" \
+  > $D/paired_retrain_s0_s1.md
+python $P out/third/TM12MirrorArc48kRe out/third/TMMirrorArc48kRe --sets heldout3 \
+  --any-hypotheses > $D/paired_retrain_tm12_tm.md
+python $P out/third/MirrorArc48kRe out/third/Old --sets heldout3 \
+  --label-a "MirrorArc48kRe [prior_scale=1.0]" --label-b "Old [prior_scale=1.0]" \
+  > $D/paired_retrain_old.md
+for x in MirrorArc48kRe TMMirrorArc48kRe TM12MirrorArc48kRe; do
+  cp out/third/$x/heldout3/tables.md $D/heldout3_$x.md
+done
+# the retrain on the real photos, 20 subsets of 10 (the protocol's figure: subsets 0-4)
+OMP_NUM_THREADS=1 PYTHONPATH=src python benchmarks/generalisation.py \
+  --out out/gen_x20/MirrorArc48kRe --method "MirrorArc48kRe=$r" --sets apple,fox --draws 20
 # the embedded model's TM on the third draw (reported as it fell, no rule), against its first
 # hypothesis at S = 1 (third Old, section 28)
 OMP_NUM_THREADS=1 quacamfm eval "--method=TMOld=consensus:ensemble:$old+mirrored:$old" --data $H3 \
