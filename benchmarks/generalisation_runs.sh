@@ -1365,3 +1365,7 @@ OMP_NUM_THREADS=1 quacamfm eval "--method=TMOld=consensus:ensemble:$old+mirrored
 cp out/third/TMOld/heldout3/tables.md docs/generalisation/third_draw/heldout3_TMOld.md
 python $P out/third/TMOld out/third/Old --sets heldout3 --label-b "Old [prior_scale=1.0]" \
   --any-hypotheses > docs/generalisation/third_draw/paired_TMOld_Old.md
+OMP_NUM_THREADS=2 quacamfm eval --method MirrorArc48kRe=$r --data synthetic:data/synth_arc:seen \
+  --frames 10 --max-sequences 25 --protocol posediffusion --no-plots \
+  --out out/gen_x/MirrorArc48kRe/v22test
+cp out/gen_x/MirrorArc48kRe/v22test/tables.md docs/generalisation/third_draw/v22test_MirrorArc48kRe.md
