@@ -1369,3 +1369,9 @@ OMP_NUM_THREADS=2 quacamfm eval --method MirrorArc48kRe=$r --data synthetic:data
   --frames 10 --max-sequences 25 --protocol posediffusion --no-plots \
   --out out/gen_x/MirrorArc48kRe/v22test
 cp out/gen_x/MirrorArc48kRe/v22test/tables.md docs/generalisation/third_draw/v22test_MirrorArc48kRe.md
+OMP_NUM_THREADS=2 PYTHONPATH=src python benchmarks/generalisation.py --out out/gen_tm_re20 \
+  "--method=TMMirrorArc48kRe=consensus:ensemble:$r+mirrored:$r" --sets apple,fox --draws 20 \
+  --extra --hypotheses 6
+cp out/gen_tm_re20/summary.md docs/generalisation/third_draw/real20_TMMirrorArc48kRe.md
+python $P out/gen_tm_re20 out/gen_x20/MirrorArc48kRe --subsets apple,fox --any-hypotheses \
+  > docs/generalisation/third_draw/paired_real20_TM_retrain.md
