@@ -1324,25 +1324,20 @@ wait
 
 # 29. MirrorArc48k retrained on a fresh machine and scored on the third draw, with TM and TM12
 #     (docs/generalisation/third_draw.md, last section; plan fixed before training ended):
-#     section 15's data, section 18's command with two threads, section 28's evaluations
+#     section 15's data, section 18's command (two threads; stopped at step 2,068 and continued
+#     with --resume on one thread), section 28's evaluations
 quacamfm synth data/synth_arc --preset proc_arc --seed 1 --workers 2
 OMP_NUM_THREADS=2 quacamfm train $M24 --steps 48000 --out runs/v22_arc_mirror48k
 r=quacamfm:runs/v22_arc_mirror48k
-OMP_NUM_THREADS=2 quacamfm eval --method "MirrorArc48kRe=$r" --data $H3 --frames 10 \
-  --max-sequences 200 --sweep prior_scale=0,1 --protocol posediffusion --no-plots \
-  --out out/third/MirrorArc48kRe/heldout3
-for k in 6 12; do
-  p=TM; [ $k = 12 ] && p=TM12
-  OMP_NUM_THREADS=2 quacamfm eval "--method=${p}MirrorArc48kRe=consensus:ensemble:$r+mirrored:$r" \
-    --data $H3 --frames 10 --max-sequences 200 --protocol posediffusion --no-plots \
-    --hypotheses $k --out out/third/${p}MirrorArc48kRe/heldout3
-done
+third MirrorArc48kRe $r
+third_tm 6 TM MirrorArc48kRe v22_arc_mirror48k
+third_tm 12 TM12 MirrorArc48kRe v22_arc_mirror48k
 P=benchmarks/generalisation_paired.py
+D=docs/generalisation/third_draw
 for p in TM TM12; do
   python $P out/third/${p}MirrorArc48kRe out/third/MirrorArc48kRe --sets heldout3 \
     --label-b "MirrorArc48kRe [prior_scale=1.0]" --any-hypotheses; echo
-done > docs/generalisation/third_draw/paired_retrain.md
-D=docs/generalisation/third_draw
+done > $D/paired_retrain.md
 python $P out/third/MirrorArc48kRe out/third/MirrorArc48kRe --sets heldout3 \
   --label-a "MirrorArc48kRe [prior_scale=0.0]" --label-b "MirrorArc48kRe [prior_scale=1.0]" \
   > $D/paired_retrain_s0_s1.md
@@ -1369,9 +1364,7 @@ OMP_NUM_THREADS=2 quacamfm eval --method MirrorArc48kRe=$r --data synthetic:data
   --frames 10 --max-sequences 25 --protocol posediffusion --no-plots \
   --out out/gen_x/MirrorArc48kRe/v22test
 cp out/gen_x/MirrorArc48kRe/v22test/tables.md docs/generalisation/third_draw/v22test_MirrorArc48kRe.md
-OMP_NUM_THREADS=2 PYTHONPATH=src python benchmarks/generalisation.py --out out/gen_tm_re20 \
-  "--method=TMMirrorArc48kRe=consensus:ensemble:$r+mirrored:$r" --sets apple,fox --draws 20 \
-  --extra --hypotheses 6
+g20 out/gen_tm_re20 TMMirrorArc48kRe=consensus:ensemble:$r+mirrored:$r  # section 16, 6 hypotheses
 cp out/gen_tm_re20/summary.md docs/generalisation/third_draw/real20_TMMirrorArc48kRe.md
 python $P out/gen_tm_re20 out/gen_x20/MirrorArc48kRe --subsets apple,fox --any-hypotheses \
   > docs/generalisation/third_draw/paired_real20_TM_retrain.md
