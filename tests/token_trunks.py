@@ -173,7 +173,7 @@ def assert_bf16_autocast_close(model, sample: bool = False) -> None:
 def assert_checkpoint_round_trip(run, tokens: str, **fields):
     """The untrained run at ``run`` loads with ``tokens`` and the config ``fields`` it was written
     with, into a model whose state dict and outputs equal a fresh catalog model's of the same
-    seed; its state dict returned."""
+    seed; the loaded model and its state dict returned."""
     model, cfg = load_checkpoint(run, build_backbone=False)
     assert cfg.model.tokens == tokens and model.net.tokens == tokens
     for name, value in fields.items():
