@@ -20,8 +20,8 @@ from quacamfm.methods import (
 from quacamfm.methods.reference import OraclePredictor, RandomPredictor
 
 EXPECTED = {"quacamfm", "quacamfm-lerp", "posereg", "diffusion", "quacamfm-guided",
-            "quacamfm-sfm", "colmap", "medoid", "consensus", "ensemble", "mirrored", "oracle",
-            "random", "static"}
+            "quacamfm-sfm", "colmap", "medoid", "consensus", "ensemble", "mirrored",
+            "rereferenced", "oracle", "random", "static"}
 
 
 def test_every_method_is_one_catalog_entry():

@@ -41,7 +41,7 @@ from .quacamfm import QUACAMFM, QUACAMFM_LERP
 from .reference import ORACLE, RANDOM, STATIC
 from .sfm import SFM
 from .spec import BuildContext, MethodSpec
-from .wrappers import CONSENSUS, ENSEMBLE, MEDOID, MIRRORED
+from .wrappers import CONSENSUS, ENSEMBLE, MEDOID, MIRRORED, REREFERENCED
 
 __all__ = [
     "CATALOG",
@@ -61,7 +61,7 @@ __all__ = [
 #: method name -> spec, in the order ``quacamfm methods`` lists them
 CATALOG: dict[str, MethodSpec] = {s.name: s for s in (
     QUACAMFM, QUACAMFM_LERP, POSEREG, DIFFUSION, GUIDED, SFM, COLMAP, MEDOID, CONSENSUS, ENSEMBLE,
-    MIRRORED, ORACLE, RANDOM, STATIC,
+    MIRRORED, REREFERENCED, ORACLE, RANDOM, STATIC,
 )}
 
 

@@ -2,17 +2,19 @@
 (medoid first) or aggregated (their consensus first; what ``predict`` exports for K > 1); and
 ``ensemble:<method>+<method>+...``: the hypotheses of several methods dealt round-robin (e.g.
 ``consensus:ensemble:quacamfm:RUN_A+quacamfm:RUN_B``); and ``mirrored:<method>``: another method
-on the mirror images, its poses mirrored back."""
+on the mirror images, its poses mirrored back; and ``rereferenced:<method>``: another method
+with frame N // 2 as the reference frame, its cameras put back in order."""
 
 from __future__ import annotations
 
 from quacamfm.inference.ensemble import EnsemblePredictor
 from quacamfm.inference.mirrored import MirroredPredictor
+from quacamfm.inference.rereferenced import RereferencedPredictor
 from quacamfm.inference.wrappers import ConsensusPredictor, MedoidPredictor
 
 from .spec import MethodSpec
 
-__all__ = ["MEDOID", "CONSENSUS", "ENSEMBLE", "MIRRORED"]
+__all__ = ["MEDOID", "CONSENSUS", "ENSEMBLE", "MIRRORED", "REREFERENCED"]
 
 MEDOID = MethodSpec(
     name="medoid",
@@ -49,5 +51,14 @@ MIRRORED = MethodSpec(
                 "mirrored back (x -> -x); for methods that read only the crops",
     build=lambda ctx: MirroredPredictor(ctx.inner),
     arg="METHOD[:ARG]: the method it runs on the mirror images",
+    wraps=True,
+)
+
+REREFERENCED = MethodSpec(
+    name="rereferenced",
+    description="another method with frame N // 2 as the reference frame (swapped with frame "
+                "0), its cameras put back in order and in camera 0's frame",
+    build=lambda ctx: RereferencedPredictor(ctx.inner),
+    arg="METHOD[:ARG]: the method it runs with the other reference frame",
     wraps=True,
 )
