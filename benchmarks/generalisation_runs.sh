@@ -1368,3 +1368,26 @@ g20 out/gen_tm_re20 TMMirrorArc48kRe=consensus:ensemble:$r+mirrored:$r  # sectio
 cp out/gen_tm_re20/summary.md docs/generalisation/third_draw/real20_TMMirrorArc48kRe.md
 python $P out/gen_tm_re20 out/gen_x20/MirrorArc48kRe --subsets apple,fox --any-hypotheses \
   > docs/generalisation/third_draw/paired_real20_TM_retrain.md
+
+# 30. depth against steps at equal training time, and a second reference frame at test time
+#     (docs/generalisation/fourth_draw.md, rules fixed before any result): a fourth, unread
+#     draw of the held-out style; Deep32k (6 layers, 32,000 steps: MirrorArc48k's training
+#     time) from section 29's data; TMR12, 12 hypotheses, 3 from each of the flow, the flow on
+#     the mirror images, the flow with frame N // 2 as the reference, and both
+quacamfm synth data/synth_proc_s3 --preset proc --seed 3 --workers 1 \
+  --categories heldout_object --num-sequences 200
+H4=synthetic:data/synth_proc_s3:unseen
+OMP_NUM_THREADS=1 quacamfm train $M24 --steps 32000 --set model.num_layers=6 \
+  --out runs/v22_arc_mirror32k_deep
+fourth() {  # LABEL SPEC: first hypothesis at S = 0 and 1
+  OMP_NUM_THREADS=1 quacamfm eval --method "$1=$2" --data $H4 --frames 10 --max-sequences 200 \
+    --sweep prior_scale=0,1 --protocol posediffusion --no-plots --out out/fourth/$1/heldout4
+}
+tmr() {  # K LABEL RUN DRAW (3 or 4): the consensus of K hypotheses over the four views
+  local r=quacamfm:runs/$3 data=$H3 dir=third
+  if [ "$4" = 4 ]; then data=$H4; dir=fourth; fi
+  OMP_NUM_THREADS=1 quacamfm eval \
+    "--method=$2=consensus:ensemble:$r+mirrored:$r+rereferenced:$r+mirrored:rereferenced:$r" \
+    --data $data --frames 10 --max-sequences 200 --protocol posediffusion --no-plots \
+    --hypotheses $1 --out out/$dir/$2/heldout$4
+}
