@@ -1391,3 +1391,51 @@ tmr() {  # K LABEL RUN DRAW (3 or 4): the consensus of K hypotheses over the fou
     --data $data --frames 10 --max-sequences 200 --protocol posediffusion --no-plots \
     --hypotheses $1 --out out/$dir/$2/heldout$4
 }
+r=quacamfm:runs/v22_arc_mirror48k
+d=quacamfm:runs/v22_arc_mirror32k_deep
+P=benchmarks/generalisation_paired.py
+D=docs/generalisation/fourth_draw
+# B on the development draw (the third), then the test on the fourth
+tmr 12 TMR12MirrorArc48kRe v22_arc_mirror48k 3
+python $P out/third/TMR12MirrorArc48kRe out/third/TM12MirrorArc48kRe --sets heldout3 \
+  > $D/paired_heldout3_TMR12_TM12.md
+fourth MirrorArc48kRe $r
+OMP_NUM_THREADS=1 quacamfm eval "--method=TM12MirrorArc48kRe=consensus:ensemble:$r+mirrored:$r" \
+  --data $H4 --frames 10 --max-sequences 200 --protocol posediffusion --no-plots \
+  --hypotheses 12 --out out/fourth/TM12MirrorArc48kRe/heldout4
+tmr 12 TMR12MirrorArc48kRe v22_arc_mirror48k 4
+fourth Old $old
+python $P out/fourth/TMR12MirrorArc48kRe out/fourth/TM12MirrorArc48kRe --sets heldout4 \
+  > $D/paired_heldout4_TMR12_TM12.md
+python $P out/fourth/TMR12MirrorArc48kRe out/fourth/MirrorArc48kRe --sets heldout4 \
+  --label-b "MirrorArc48kRe [prior_scale=1.0]" --any-hypotheses > $D/paired_heldout4_TMR12_first.md
+python $P out/fourth/MirrorArc48kRe out/fourth/MirrorArc48kRe --sets heldout4 \
+  --label-a "MirrorArc48kRe [prior_scale=0.0]" --label-b "MirrorArc48kRe [prior_scale=1.0]" \
+  > $D/paired_heldout4_retrain_s0_s1.md
+python $P out/fourth/MirrorArc48kRe out/fourth/Old --sets heldout4 \
+  --label-a "MirrorArc48kRe [prior_scale=1.0]" --label-b "Old [prior_scale=1.0]" \
+  > $D/paired_heldout4_retrain_old.md
+for x in MirrorArc48kRe TM12MirrorArc48kRe TMR12MirrorArc48kRe Old; do
+  cp out/fourth/$x/heldout4/tables.md $D/heldout4_$x.md
+done
+cp out/third/TMR12MirrorArc48kRe/heldout3/tables.md $D/heldout3_TMR12MirrorArc48kRe.md
+# the real photos, 20 subsets of 10, 12 hypotheses
+HYP=12 g20 out/gen_tmr20/TM12MirrorArc48kRe TM12MirrorArc48kRe=consensus:ensemble:$r+mirrored:$r
+HYP=12 g20 out/gen_tmr20/TMR12MirrorArc48kRe \
+  TMR12MirrorArc48kRe=consensus:ensemble:$r+mirrored:$r+rereferenced:$r+mirrored:rereferenced:$r
+python $P out/gen_tmr20/TMR12MirrorArc48kRe out/gen_tmr20/TM12MirrorArc48kRe --subsets apple,fox \
+  > $D/paired_real20_TMR12_TM12.md
+python $P out/gen_tmr20/TMR12MirrorArc48kRe out/gen_x20/MirrorArc48kRe --subsets apple,fox \
+  --any-hypotheses > $D/paired_real20_TMR12_first.md
+for x in TM12MirrorArc48kRe TMR12MirrorArc48kRe; do
+  cp out/gen_tmr20/$x/summary.md $D/real20_$x.md
+done
+# A: Deep32k on both draws, its TMR12, the real photos and the v2.2 test split
+fourth Deep32k $d
+third Deep32k $d
+tmr 12 TMR12Deep32k v22_arc_mirror32k_deep 4
+OMP_NUM_THREADS=1 PYTHONPATH=src python benchmarks/generalisation.py \
+  --out out/gen_x20/Deep32k --method "Deep32k=$d" --sets apple,fox --draws 20
+OMP_NUM_THREADS=1 quacamfm eval --method Deep32k=$d --data synthetic:data/synth_arc:seen \
+  --frames 10 --max-sequences 25 --protocol posediffusion --no-plots \
+  --out out/gen_x/Deep32k/v22test
