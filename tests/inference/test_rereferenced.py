@@ -137,3 +137,23 @@ def test_rereferenced_flow_in_a_consensus_runs_end_to_end(tmp_path):
     assert torch.equal(a.R_cam_from_world, b.R_cam_from_world)  # seeded by the caller
     flow = build_predictor(f"quacamfm:{run}").predict(item, 2, torch.Generator().manual_seed(1))
     assert not torch.allclose(a.R_cam_from_world, flow.R_cam_from_world)  # another input
+
+
+def test_per_camera_extras_come_back_in_order_and_the_rest_is_left_alone():
+    images = torch.rand(5, 3, 4, 4, generator=torch.Generator().manual_seed(5))
+
+    class _Facts(_PerFrame):
+        def predict(self, item, num_hypotheses, generator, record=False):
+            p = super().predict(item, num_hypotheses, generator, record)
+            brightness = item["images"].mean(dim=(1, 2, 3)).tolist()
+            p.extra = {"spread_deg": brightness, "cameras_info": [{"b": b} for b in brightness],
+                       "consensus_used": [True, False, True, True, True], "time_total_s": 1.0}
+            return p
+
+    out = RereferencedPredictor(_Facts()).predict({"images": images}, 1, torch.Generator())
+    want = images.mean(dim=(1, 2, 3)).tolist()
+    assert out.extra["spread_deg"] == want  # camera i's value is camera i's again
+    assert [c["b"] for c in out.extra["cameras_info"]] == want
+    # a per-hypothesis list of length N (K = N here) is not mistaken for a per-camera one
+    assert out.extra["consensus_used"] == [True, False, True, True, True]
+    assert out.extra["time_total_s"] == 1.0

@@ -13,8 +13,10 @@ intrinsics, file paths, frame keys; other entries are passed on as they are), ru
 method, and swaps the two cameras of every hypothesis back. Each hypothesis whose camera 0 is
 valid is then re-expressed in camera 0's frame (``cam_from_world`` with camera 0 at the
 identity, :func:`quacamfm.geometry.canonical.to_reference_frame`), as the flow's own outputs
-are; relative poses, and so every metric, are unchanged by that step. Items of one frame are
-passed on unchanged.
+are; relative poses, and so every metric, are unchanged by that step. The per-camera entries
+of ``Prediction.extra`` (:data:`PER_CAMERA_EXTRA`: a consensus' spreads, the geometry's
+intrinsics and camera facts) are swapped back too; the other entries (timings, per-hypothesis
+lists) are passed on as they are. Items of one frame are passed on unchanged.
 """
 
 from __future__ import annotations
@@ -28,7 +30,11 @@ from quacamfm.geometry.canonical import to_reference_frame
 from .predictor import Prediction, Predictor, num_frames
 from .wrappers import WrappingPredictor
 
-__all__ = ["RereferencedPredictor", "reference_index", "swap_frames"]
+__all__ = ["PER_CAMERA_EXTRA", "RereferencedPredictor", "reference_index", "swap_frames"]
+
+#: ``Prediction.extra`` entries that hold one value per camera, in the item's frame order
+#: (``consensus:`` / ``medoid:`` spreads, ``quacamfm-sfm`` / ``colmap`` intrinsics and facts)
+PER_CAMERA_EXTRA = ("spread_deg", "focal_px", "principal_px", "cameras_info")
 
 
 def reference_index(n: int) -> int:
@@ -99,4 +105,9 @@ class RereferencedPredictor(WrappingPredictor):
         keep = valid[:, 0]  # a hypothesis without camera 0 stays in the inner method's frame
         R = torch.where(keep[:, None, None, None], R_ref, R)
         t = torch.where(keep[:, None, None], t_ref, t)
-        return Prediction(R, t, valid, dict(pred.extra))
+        extra = dict(pred.extra)
+        for key in PER_CAMERA_EXTRA:
+            value = extra.get(key)
+            if isinstance(value, (list, tuple)) and len(value) == len(perm):
+                extra[key] = _swapped(value, r)
+        return Prediction(R, t, valid, extra)
