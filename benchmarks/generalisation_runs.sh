@@ -1439,3 +1439,31 @@ OMP_NUM_THREADS=1 PYTHONPATH=src python benchmarks/generalisation.py \
 OMP_NUM_THREADS=1 quacamfm eval --method Deep32k=$d --data synthetic:data/synth_arc:seen \
   --frames 10 --max-sequences 25 --protocol posediffusion --no-plots \
   --out out/gen_x/Deep32k/v22test
+cp out/gen_x20/Deep32k/summary.md $D/real20_Deep32k.md
+cp out/gen_x/Deep32k/v22test/tables.md $D/v22test_Deep32k.md
+for x in Deep32k TMR12Deep32k; do cp out/fourth/$x/heldout4/tables.md $D/heldout4_$x.md; done
+cp out/third/Deep32k/heldout3/tables.md $D/heldout3_Deep32k.md
+for s in 1.0 0.0; do
+  python $P out/fourth/Deep32k out/fourth/MirrorArc48kRe --sets heldout4 \
+    --label-a "Deep32k [prior_scale=$s]" --label-b "MirrorArc48kRe [prior_scale=$s]"
+done  # > paired_heldout4_deep32k_retrain.md (S = 1), paired_heldout4_deep32k_retrain_s0.md
+python $P out/third/Deep32k out/third/MirrorArc48kRe --sets heldout3 \
+  --label-a "Deep32k [prior_scale=1.0]" --label-b "MirrorArc48kRe [prior_scale=1.0]" \
+  > $D/paired_heldout3_deep32k_retrain.md
+python $P out/fourth/Deep32k out/fourth/Deep32k --sets heldout4 \
+  --label-a "Deep32k [prior_scale=0.0]" --label-b "Deep32k [prior_scale=1.0]" \
+  > $D/paired_heldout4_deep32k_s0_s1.md
+python $P out/fourth/TMR12Deep32k out/fourth/TMR12MirrorArc48kRe --sets heldout4 \
+  > $D/paired_heldout4_TMR12_deep32k_retrain.md
+python $P out/gen_x20/Deep32k out/gen_x20/MirrorArc48kRe --subsets apple,fox \
+  > $D/paired_real20_deep32k_retrain.md
+# the embedded model's TM12 and TMR12 on the fourth draw (reported, no rule)
+OMP_NUM_THREADS=1 quacamfm eval "--method=TM12Old=consensus:ensemble:$old+mirrored:$old" \
+  --data $H4 --frames 10 --max-sequences 200 --protocol posediffusion --no-plots \
+  --hypotheses 12 --out out/fourth/TM12Old/heldout4
+OMP_NUM_THREADS=1 quacamfm eval \
+  "--method=TMR12Old=consensus:ensemble:$old+mirrored:$old+rereferenced:$old+mirrored:rereferenced:$old" \
+  --data $H4 --frames 10 --max-sequences 200 --protocol posediffusion --no-plots \
+  --hypotheses 12 --out out/fourth/TMR12Old/heldout4
+python $P out/fourth/TMR12Old out/fourth/TM12Old --sets heldout4 \
+  > $D/paired_heldout4_TMR12Old_TM12Old.md
