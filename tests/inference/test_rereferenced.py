@@ -3,6 +3,7 @@ the item's order, in camera 0's frame."""
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 import torch
 
@@ -53,11 +54,14 @@ def test_reference_index_and_swap_frames():
     R, t = _poses(4, 0)
     item = {"R_cam_from_world": R, "t_cam_from_world": t, "images": torch.rand(4, 3, 5, 5),
             "frame_keys": ["a", "b", "c", "d"], "paths": ("pa", "pb", "pc", "pd"),
-            "scale": torch.tensor(2.0), "sequence": "s1", "image_hw": torch.ones(4, 2)}
+            "scale": torch.tensor(2.0), "sequence": "s1", "image_hw": torch.ones(4, 2),
+            "frame_numbers": np.array([10, 11, 12, 13])}
     before = {k: v.clone() for k, v in item.items() if torch.is_tensor(v)}
     out = swap_frames(item, 2)
     assert out["frame_keys"] == ["c", "b", "a", "d"]
     assert out["paths"] == ("pc", "pb", "pa", "pd")
+    assert out["frame_numbers"].tolist() == [12, 11, 10, 13]
+    assert item["frame_numbers"].tolist() == [10, 11, 12, 13]
     assert torch.equal(out["images"][0], item["images"][2])
     assert torch.equal(out["images"][2], item["images"][0])
     assert torch.equal(out["images"][1], item["images"][1])

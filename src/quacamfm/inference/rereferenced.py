@@ -8,7 +8,7 @@ draws of the prior do. ``consensus:ensemble:quacamfm:RUN+rereferenced:quacamfm:R
 both.
 
 The wrapper swaps frame 0 and frame ``r = N // 2`` of every per-frame entry of the item (a
-tensor whose first dimension is N, or a list / tuple of N entries: crops, ground truth,
+tensor or array whose first dimension is N, or a list / tuple of N entries: crops, ground truth,
 intrinsics, file paths, frame keys; other entries are passed on as they are), runs the inner
 method, and swaps the two cameras of every hypothesis back. Each hypothesis whose camera 0 is
 valid is then re-expressed in camera 0's frame (``cam_from_world`` with camera 0 at the
@@ -23,6 +23,7 @@ from __future__ import annotations
 
 from typing import Any
 
+import numpy as np
 import torch
 
 from quacamfm.geometry.canonical import to_reference_frame
@@ -43,8 +44,8 @@ def reference_index(n: int) -> int:
 
 
 def _swapped(value: Any, r: int) -> Any:
-    if torch.is_tensor(value):
-        out = value.clone()
+    if torch.is_tensor(value) or isinstance(value, np.ndarray):
+        out = value.clone() if torch.is_tensor(value) else value.copy()
         out[0], out[r] = value[r], value[0]
         return out
     out = list(value)
@@ -60,7 +61,8 @@ def swap_frames(item: dict[str, Any], r: int) -> dict[str, Any]:
         raise ValueError(f"rereferenced: frame {r} is not one of the item's {n} frames")
     out: dict[str, Any] = {}
     for key, value in item.items():
-        per_frame = ((torch.is_tensor(value) and value.ndim >= 1 and value.shape[0] == n)
+        array = torch.is_tensor(value) or isinstance(value, np.ndarray)
+        per_frame = ((array and value.ndim >= 1 and value.shape[0] == n)
                      or (isinstance(value, (list, tuple)) and len(value) == n))
         out[key] = _swapped(value, r) if per_frame and r != 0 else value
     return out
