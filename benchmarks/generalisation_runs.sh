@@ -1467,3 +1467,15 @@ OMP_NUM_THREADS=1 quacamfm eval \
   --hypotheses 12 --out out/fourth/TMR12Old/heldout4
 python $P out/fourth/TMR12Old out/fourth/TM12Old --sets heldout4 \
   > $D/paired_heldout4_TMR12Old_TM12Old.md
+# six hypotheses: TM and TMR6 of the retrain on the fourth draw (reported, no rule)
+OMP_NUM_THREADS=1 quacamfm eval "--method=TMMirrorArc48kRe=consensus:ensemble:$r+mirrored:$r" \
+  --data $H4 --frames 10 --max-sequences 200 --protocol posediffusion --no-plots \
+  --hypotheses 6 --out out/fourth/TMMirrorArc48kRe/heldout4
+OMP_NUM_THREADS=1 quacamfm eval \
+  "--method=TMR6MirrorArc48kRe=consensus:ensemble:$r+mirrored:$r+rereferenced:$r+mirrored:rereferenced:$r" \
+  --data $H4 --frames 10 --max-sequences 200 --protocol posediffusion --no-plots \
+  --hypotheses 6 --out out/fourth/TMR6MirrorArc48kRe/heldout4
+python $P out/fourth/TMR6MirrorArc48kRe out/fourth/TMMirrorArc48kRe --sets heldout4 \
+  > $D/paired_heldout4_TMR6_TM.md
+python $P out/fourth/TMR12MirrorArc48kRe out/fourth/TMR6MirrorArc48kRe --sets heldout4 \
+  --any-hypotheses > $D/paired_heldout4_TMR12_TMR6.md
