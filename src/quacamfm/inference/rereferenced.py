@@ -79,26 +79,15 @@ class RereferencedPredictor(WrappingPredictor):
         super().__init__(inner)
         self.can_record = False
 
-    def predict(
-        self, item: dict[str, Any], num_hypotheses: int, generator: torch.Generator,
-        record: bool = False,
-    ) -> Prediction:
-        self.check_record(record)
-        r = reference_index(num_frames(item))
-        pred = self.inner.predict(swap_frames(item, r), num_hypotheses, generator)
-        return self._put_back(pred, r)
+    def prepare(self, item: dict[str, Any]) -> dict[str, Any]:
+        return swap_frames(item, reference_index(num_frames(item)))
 
-    def floor_parts(
-        self, item: dict[str, Any], num_hypotheses: int, generator: torch.Generator
-    ) -> dict[str, Any] | None:
-        return self.inner.floor_parts(swap_frames(item, reference_index(num_frames(item))),
-                                      num_hypotheses, generator)
-
-    @staticmethod
-    def _put_back(pred: Prediction, r: int) -> Prediction:
+    def transform(self, pred: Prediction) -> Prediction:
+        n = pred.R_cam_from_world.shape[1]
+        r = reference_index(n)
         if r == 0:
             return pred
-        perm = list(range(pred.R_cam_from_world.shape[1]))
+        perm = list(range(n))
         perm[0], perm[r] = r, 0
         R = pred.R_cam_from_world[:, perm]
         t = pred.t_cam_from_world[:, perm]
@@ -110,6 +99,6 @@ class RereferencedPredictor(WrappingPredictor):
         extra = dict(pred.extra)
         for key in PER_CAMERA_EXTRA:
             value = extra.get(key)
-            if isinstance(value, (list, tuple)) and len(value) == len(perm):
+            if isinstance(value, (list, tuple)) and len(value) == n:
                 extra[key] = _swapped(value, r)
         return Prediction(R, t, valid, extra)
