@@ -1383,46 +1383,48 @@ fourth() {  # LABEL SPEC: first hypothesis at S = 0 and 1
   OMP_NUM_THREADS=1 quacamfm eval --method "$1=$2" --data $H4 --frames 10 --max-sequences 200 \
     --sweep prior_scale=0,1 --protocol posediffusion --no-plots --out out/fourth/$1/heldout4
 }
-tmr() {  # K LABEL RUN DRAW (3 or 4): the consensus of K hypotheses over the four views
-  local r=quacamfm:runs/$3 data=$H3 dir=third
+tm_of() { echo "consensus:ensemble:$1+mirrored:$1"; }  # SPEC: TM's views of a method
+tmr_of() {  # SPEC: TMR's four views of a method
+  echo "consensus:ensemble:$1+mirrored:$1+rereferenced:$1+mirrored:rereferenced:$1"
+}
+kdraw() {  # K LABEL SPEC DRAW (3 or 4): the first of K hypotheses (a consensus) on a draw
+  local data=$H3 dir=third
   if [ "$4" = 4 ]; then data=$H4; dir=fourth; fi
-  OMP_NUM_THREADS=1 quacamfm eval \
-    "--method=$2=consensus:ensemble:$r+mirrored:$r+rereferenced:$r+mirrored:rereferenced:$r" \
-    --data $data --frames 10 --max-sequences 200 --protocol posediffusion --no-plots \
-    --hypotheses $1 --out out/$dir/$2/heldout$4
+  OMP_NUM_THREADS=1 quacamfm eval "--method=$2=$3" --data $data --frames 10 \
+    --max-sequences 200 --protocol posediffusion --no-plots --hypotheses $1 \
+    --out out/$dir/$2/heldout$4
 }
 r=quacamfm:runs/v22_arc_mirror48k
 d=quacamfm:runs/v22_arc_mirror32k_deep
 P=benchmarks/generalisation_paired.py
 D=docs/generalisation/fourth_draw
+pl() {  # DRAW (3 or 4) A LABEL_A B LABEL_B: two labelled methods of out/<draw>/, item by item
+  local dir=third; if [ "$1" = 4 ]; then dir=fourth; fi
+  python $P out/$dir/$2 out/$dir/$4 --sets heldout$1 --label-a "$3" --label-b "$5"
+}
 # B on the development draw (the third), then the test on the fourth
-tmr 12 TMR12MirrorArc48kRe v22_arc_mirror48k 3
+kdraw 12 TMR12MirrorArc48kRe "$(tmr_of $r)" 3
 python $P out/third/TMR12MirrorArc48kRe out/third/TM12MirrorArc48kRe --sets heldout3 \
   > $D/paired_heldout3_TMR12_TM12.md
 fourth MirrorArc48kRe $r
-OMP_NUM_THREADS=1 quacamfm eval "--method=TM12MirrorArc48kRe=consensus:ensemble:$r+mirrored:$r" \
-  --data $H4 --frames 10 --max-sequences 200 --protocol posediffusion --no-plots \
-  --hypotheses 12 --out out/fourth/TM12MirrorArc48kRe/heldout4
-tmr 12 TMR12MirrorArc48kRe v22_arc_mirror48k 4
+kdraw 12 TM12MirrorArc48kRe "$(tm_of $r)" 4
+kdraw 12 TMR12MirrorArc48kRe "$(tmr_of $r)" 4
 fourth Old $old
 python $P out/fourth/TMR12MirrorArc48kRe out/fourth/TM12MirrorArc48kRe --sets heldout4 \
   > $D/paired_heldout4_TMR12_TM12.md
 python $P out/fourth/TMR12MirrorArc48kRe out/fourth/MirrorArc48kRe --sets heldout4 \
   --label-b "MirrorArc48kRe [prior_scale=1.0]" --any-hypotheses > $D/paired_heldout4_TMR12_first.md
-python $P out/fourth/MirrorArc48kRe out/fourth/MirrorArc48kRe --sets heldout4 \
-  --label-a "MirrorArc48kRe [prior_scale=0.0]" --label-b "MirrorArc48kRe [prior_scale=1.0]" \
-  > $D/paired_heldout4_retrain_s0_s1.md
-python $P out/fourth/MirrorArc48kRe out/fourth/Old --sets heldout4 \
-  --label-a "MirrorArc48kRe [prior_scale=1.0]" --label-b "Old [prior_scale=1.0]" \
+pl 4 MirrorArc48kRe "MirrorArc48kRe [prior_scale=0.0]" MirrorArc48kRe \
+  "MirrorArc48kRe [prior_scale=1.0]" > $D/paired_heldout4_retrain_s0_s1.md
+pl 4 MirrorArc48kRe "MirrorArc48kRe [prior_scale=1.0]" Old "Old [prior_scale=1.0]" \
   > $D/paired_heldout4_retrain_old.md
 for x in MirrorArc48kRe TM12MirrorArc48kRe TMR12MirrorArc48kRe Old; do
   cp out/fourth/$x/heldout4/tables.md $D/heldout4_$x.md
 done
 cp out/third/TMR12MirrorArc48kRe/heldout3/tables.md $D/heldout3_TMR12MirrorArc48kRe.md
 # the real photos, 20 subsets of 10, 12 hypotheses
-HYP=12 g20 out/gen_tmr20/TM12MirrorArc48kRe TM12MirrorArc48kRe=consensus:ensemble:$r+mirrored:$r
-HYP=12 g20 out/gen_tmr20/TMR12MirrorArc48kRe \
-  TMR12MirrorArc48kRe=consensus:ensemble:$r+mirrored:$r+rereferenced:$r+mirrored:rereferenced:$r
+HYP=12 g20 out/gen_tmr20/TM12MirrorArc48kRe TM12MirrorArc48kRe="$(tm_of $r)"
+HYP=12 g20 out/gen_tmr20/TMR12MirrorArc48kRe TMR12MirrorArc48kRe="$(tmr_of $r)"
 python $P out/gen_tmr20/TMR12MirrorArc48kRe out/gen_tmr20/TM12MirrorArc48kRe --subsets apple,fox \
   > $D/paired_real20_TMR12_TM12.md
 python $P out/gen_tmr20/TMR12MirrorArc48kRe out/gen_x20/MirrorArc48kRe --subsets apple,fox \
@@ -1433,7 +1435,7 @@ done
 # A: Deep32k on both draws, its TMR12, the real photos and the v2.2 test split
 fourth Deep32k $d
 third Deep32k $d
-tmr 12 TMR12Deep32k v22_arc_mirror32k_deep 4
+kdraw 12 TMR12Deep32k "$(tmr_of $d)" 4
 OMP_NUM_THREADS=1 PYTHONPATH=src python benchmarks/generalisation.py \
   --out out/gen_x20/Deep32k --method "Deep32k=$d" --sets apple,fox --draws 20
 OMP_NUM_THREADS=1 quacamfm eval --method Deep32k=$d --data synthetic:data/synth_arc:seen \
@@ -1444,37 +1446,25 @@ cp out/gen_x/Deep32k/v22test/tables.md $D/v22test_Deep32k.md
 for x in Deep32k TMR12Deep32k; do cp out/fourth/$x/heldout4/tables.md $D/heldout4_$x.md; done
 cp out/third/Deep32k/heldout3/tables.md $D/heldout3_Deep32k.md
 for s in 1.0 0.0; do
-  python $P out/fourth/Deep32k out/fourth/MirrorArc48kRe --sets heldout4 \
-    --label-a "Deep32k [prior_scale=$s]" --label-b "MirrorArc48kRe [prior_scale=$s]"
-done  # > paired_heldout4_deep32k_retrain.md (S = 1), paired_heldout4_deep32k_retrain_s0.md
-python $P out/third/Deep32k out/third/MirrorArc48kRe --sets heldout3 \
-  --label-a "Deep32k [prior_scale=1.0]" --label-b "MirrorArc48kRe [prior_scale=1.0]" \
+  pl 4 Deep32k "Deep32k [prior_scale=$s]" MirrorArc48kRe "MirrorArc48kRe [prior_scale=$s]" \
+    > $D/paired_heldout4_deep32k_retrain$([ $s = 0.0 ] && echo _s0).md
+done
+pl 3 Deep32k "Deep32k [prior_scale=1.0]" MirrorArc48kRe "MirrorArc48kRe [prior_scale=1.0]" \
   > $D/paired_heldout3_deep32k_retrain.md
-python $P out/fourth/Deep32k out/fourth/Deep32k --sets heldout4 \
-  --label-a "Deep32k [prior_scale=0.0]" --label-b "Deep32k [prior_scale=1.0]" \
+pl 4 Deep32k "Deep32k [prior_scale=0.0]" Deep32k "Deep32k [prior_scale=1.0]" \
   > $D/paired_heldout4_deep32k_s0_s1.md
 python $P out/fourth/TMR12Deep32k out/fourth/TMR12MirrorArc48kRe --sets heldout4 \
   > $D/paired_heldout4_TMR12_deep32k_retrain.md
 python $P out/gen_x20/Deep32k out/gen_x20/MirrorArc48kRe --subsets apple,fox \
   > $D/paired_real20_deep32k_retrain.md
 # the embedded model's TM12 and TMR12 on the fourth draw (reported, no rule)
-OMP_NUM_THREADS=1 quacamfm eval "--method=TM12Old=consensus:ensemble:$old+mirrored:$old" \
-  --data $H4 --frames 10 --max-sequences 200 --protocol posediffusion --no-plots \
-  --hypotheses 12 --out out/fourth/TM12Old/heldout4
-OMP_NUM_THREADS=1 quacamfm eval \
-  "--method=TMR12Old=consensus:ensemble:$old+mirrored:$old+rereferenced:$old+mirrored:rereferenced:$old" \
-  --data $H4 --frames 10 --max-sequences 200 --protocol posediffusion --no-plots \
-  --hypotheses 12 --out out/fourth/TMR12Old/heldout4
+kdraw 12 TM12Old "$(tm_of $old)" 4
+kdraw 12 TMR12Old "$(tmr_of $old)" 4
 python $P out/fourth/TMR12Old out/fourth/TM12Old --sets heldout4 \
   > $D/paired_heldout4_TMR12Old_TM12Old.md
 # six hypotheses: TM and TMR6 of the retrain on the fourth draw (reported, no rule)
-OMP_NUM_THREADS=1 quacamfm eval "--method=TMMirrorArc48kRe=consensus:ensemble:$r+mirrored:$r" \
-  --data $H4 --frames 10 --max-sequences 200 --protocol posediffusion --no-plots \
-  --hypotheses 6 --out out/fourth/TMMirrorArc48kRe/heldout4
-OMP_NUM_THREADS=1 quacamfm eval \
-  "--method=TMR6MirrorArc48kRe=consensus:ensemble:$r+mirrored:$r+rereferenced:$r+mirrored:rereferenced:$r" \
-  --data $H4 --frames 10 --max-sequences 200 --protocol posediffusion --no-plots \
-  --hypotheses 6 --out out/fourth/TMR6MirrorArc48kRe/heldout4
+kdraw 6 TMMirrorArc48kRe "$(tm_of $r)" 4
+kdraw 6 TMR6MirrorArc48kRe "$(tmr_of $r)" 4
 python $P out/fourth/TMR6MirrorArc48kRe out/fourth/TMMirrorArc48kRe --sets heldout4 \
   > $D/paired_heldout4_TMR6_TM.md
 python $P out/fourth/TMR12MirrorArc48kRe out/fourth/TMR6MirrorArc48kRe --sets heldout4 \
